@@ -1,0 +1,33 @@
+"""The observer-bank interface (seed 001 §3.1 is the reference implementation).
+
+An observer bank is constructed once per flight with the frozen nominal parameters, its gains
+dataclass and its period, then stepped at its own rate with the sensors and the actuator commands
+the controller sent on the previous control step::
+
+    bank = EKFBank(params, gains, dt)
+    diag = bank.step(t, meas, thrust_cmd)   # -> uav_mj.types.Diagnosis
+
+It never reads the fault truth or the live model. ``events`` collects ``(t, text)`` diagnosis
+events (a rotor declared faulty, a class change) for logs and the Rerun recording.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+
+from uav_mj.types import Diagnosis, Measurement
+
+
+@runtime_checkable
+class ObserverBank(Protocol):
+    name: ClassVar[str]
+    events: list[tuple[float, str]]
+    #: Names of extra per-step values in ``telemetry`` (e.g. residual norms), logged.
+    telemetry_names: tuple[str, ...]
+    telemetry: np.ndarray
+
+    def reset(self) -> None: ...
+
+    def step(self, t: float, meas: Measurement, thrust_cmd: np.ndarray) -> Diagnosis: ...

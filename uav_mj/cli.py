@@ -1,0 +1,170 @@
+"""Command line: ``uav-mj fly | list | replay | campaign | report``.
+
+Bad input (a scenario key, a flag, a model name) exits with status 2 and one line on stderr
+naming the file, the key and what was expected; a diverged flight exits with status 3 after
+writing everything it logged.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from uav_mj.errors import ConfigError, UavMjError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2, like ConfigError
+        self.exit(2, f"uav-mj: error: {message}\n")
+
+
+def _positive(kind: type, name: str):
+    def conv(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{name} expects a {kind.__name__}, got {text!r}"
+            ) from None
+        if v < 0 or (kind is float and v == 0):
+            raise argparse.ArgumentTypeError(f"{name} must be > 0, got {text!r}")
+        return v
+
+    return conv
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="uav-mj", description="MuJoCo testbed for fault-tolerant multirotor control")
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+
+    f = sub.add_parser("fly", help="fly one scenario and write its run folder")
+    f.add_argument("scenario", help="scenario TOML file (see scenarios/)")
+    f.add_argument("--out", default=None, help="run folder (default runs/<scenario name>)")
+    f.add_argument("--seed", type=_positive(int, "--seed"), default=None)
+    f.add_argument("--duration", type=_positive(float, "--duration"), default=None, help="s")
+    f.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario key, e.g. --set controller.gains.k1=8 (repeatable)",
+    )
+    f.add_argument("--video", action="store_true", help="render flight.mp4 (offscreen EGL)")
+    f.add_argument("--width", type=_positive(int, "--width"), default=None)
+    f.add_argument("--height", type=_positive(int, "--height"), default=None)
+    f.add_argument("--fps", type=_positive(float, "--fps"), default=None)
+    f.add_argument("--camera", default=None, help="chase (default), track, overview")
+    f.add_argument("--no-rrd", action="store_true", help="do not write flight.rrd")
+    f.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+
+    sub.add_parser("list", help="list airframes, controllers, observers and scenarios")
+
+    r = sub.add_parser("replay", help="open a run's Rerun recording")
+    r.add_argument("run_dir")
+
+    c = sub.add_parser("campaign", help="run a fault campaign")
+    c.add_argument("campaign")
+    c.add_argument("--out", required=True)
+    c.add_argument("--jobs", type=_positive(int, "--jobs"), default=None)
+    c.add_argument("--executor", choices=("process", "ray"), default="process")
+    c.add_argument("--address", default=None, help="Ray cluster address")
+    c.add_argument("--resume", action="store_true")
+    c.add_argument("--save-runs", action="store_true", help="keep each flight's run folder")
+    c.add_argument("--quiet", action="store_true")
+
+    rp = sub.add_parser("report", help="write the markdown report of a campaign")
+    rp.add_argument("campaign_dir")
+    return p
+
+
+def _cmd_fly(a: argparse.Namespace) -> int:
+    from uav_mj.runner import fly_to_folder
+    from uav_mj.scenario import load_scenario
+
+    overrides = list(a.set)
+    for flag, key in (
+        ("width", "output.width"),
+        ("height", "output.height"),
+        ("fps", "output.fps"),
+        ("camera", "output.camera"),
+    ):
+        v = getattr(a, flag)
+        if v is not None:
+            overrides.append(f"{key}={v!r}" if isinstance(v, str) else f"{key}={v}")
+    if a.video:
+        overrides.append("output.video=true")
+    if a.no_rrd:
+        overrides.append("output.rrd=false")
+    sc = load_scenario(a.scenario, overrides, seed=a.seed, duration=a.duration)
+    out = Path(a.out) if a.out else Path("runs") / sc.name
+    metrics = fly_to_folder(sc, out, progress=not a.quiet)
+    if not a.quiet:
+        rtf = metrics.get("real_time_factor", float("nan"))
+        print(
+            f"{sc.name}: {metrics['duration_s']:.2f} s flown in {metrics['wall_s']:.2f} s "
+            f"({rtf:.0f}× real time); RMSE {metrics['rmse_pos_m']:.3f} m, "
+            f"max tilt {metrics['max_tilt_deg']:.1f}°"
+        )
+        for f in metrics.get("faults", []):
+            det = f.get("detection_time_s")
+            det_txt = f", detected after {det:.3f} s" if isinstance(det, float) else ""
+            print(f"  fault {f['actuator']} {f['type']} at {f['onset_s']:.2f} s{det_txt}")
+        for name in ("trace.npz", "metrics.json", "scenario.toml", "flight.rrd", "flight.mp4"):
+            if (out / name).exists():
+                print(f"  wrote {out / name}")
+    if metrics["diverged"]:
+        print(f"uav-mj: flight diverged: {metrics['divergence']}", file=sys.stderr)
+        return 3
+    return 0
+
+
+def _cmd_list() -> int:
+    from controllers.registry import OBSERVERS, available_controllers
+    from uav_mj.paths import AIRFRAMES, SCENARIOS_DIR
+
+    print("airframes:   " + ", ".join(AIRFRAMES))
+    print("controllers: " + ", ".join(available_controllers()))
+    print("observers:   " + ", ".join(sorted(OBSERVERS)))
+    scen = sorted(p.name for p in SCENARIOS_DIR.glob("*.toml"))
+    print("scenarios:   " + (", ".join(scen) if scen else "(none)") + f"  (in {SCENARIOS_DIR})")
+    return 0
+
+
+def _cmd_replay(a: argparse.Namespace) -> int:
+    from uav_mj.replay import replay
+
+    return replay(Path(a.run_dir))
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.cmd == "fly":
+            return _cmd_fly(args)
+        if args.cmd == "list":
+            return _cmd_list()
+        if args.cmd == "replay":
+            return _cmd_replay(args)
+        if args.cmd == "campaign":
+            from uav_mj.campaign import main_campaign
+
+            return main_campaign(args)
+        if args.cmd == "report":
+            from uav_mj.report import main_report
+
+            return main_report(args)
+    except ConfigError as exc:
+        print(f"uav-mj: error: {exc}", file=sys.stderr)
+        return 2
+    except UavMjError as exc:
+        print(f"uav-mj: error: {exc}", file=sys.stderr)
+        return 1
+    return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,181 @@
+"""Sensor models: MuJoCo's ideal sensors plus noise, bias and sample rate, from one generator.
+
+Five sensors, read from the model by name (see the models' READMEs):
+
+==============  ================  =====  ===========================================
+scenario key    MJCF sensor       dim    noise model
+==============  ================  =====  ===========================================
+``gyro``        ``body_gyro``     3      additive white noise + constant bias, rad/s
+``accelerometer`` ``body_linacc`` 3      additive white noise + constant bias, m/s²
+``attitude``    ``body_quat``     4      small random rotation, std in rad per axis
+``position``    ``mocap_pos``     3      additive white noise + bias, m
+``velocity``    ``mocap_vel``     3      additive white noise + bias, m/s
+==============  ================  =====  ===========================================
+
+Each sensor samples at its own rate (sample and hold between samples); the rate must divide the
+physics rate. MuJoCo computes acceleration sensors after the control callback, so inside the
+callback the accelerometer holds the previous physics step's value: a one-step (1 ms) delay,
+which we keep as a realistic transport delay.
+
+Noise comes from one ``numpy.random.Generator`` seeded by the scenario seed, drawn in fixed
+blocks in a fixed order, so the same seed gives the same noise bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from uav_mj.config import rng
+from uav_mj.errors import ConfigError
+from uav_mj.rotations import quat_to_rpy
+from uav_mj.types import Measurement
+
+SENSOR_NAMES = {
+    "gyro": "body_gyro",
+    "accelerometer": "body_linacc",
+    "attitude": "body_quat",
+    "position": "mocap_pos",
+    "velocity": "mocap_vel",
+}
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """Noise of one sensor. ``noise_std`` per axis (or one value for all), ``bias`` per axis."""
+
+    noise_std: float | tuple[float, float, float] = field(default=0.0, metadata=rng(ge=0))
+    bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rate_hz: float | None = field(default=None, metadata=rng(gt=0, doc="None: every step"))
+
+    def std3(self) -> tuple[float, float, float]:
+        s = self.noise_std
+        return (s, s, s) if isinstance(s, float) else tuple(s)  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class SensorsSpec:
+    gyro: SensorSpec = SensorSpec()
+    accelerometer: SensorSpec = SensorSpec()
+    attitude: SensorSpec = SensorSpec()
+    position: SensorSpec = SensorSpec()
+    velocity: SensorSpec = SensorSpec()
+
+
+class SensorSuite:
+    """Turns ``data.sensordata`` into a noisy :class:`Measurement` (updated in place)."""
+
+    BLOCK = 2048
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        spec: SensorsSpec,
+        rng_noise: np.random.Generator,
+    ):
+        self.data = data
+        self.spec = spec
+        self._rng = rng_noise
+        self._seed_state = rng_noise.bit_generator.state
+        self._adr = {}
+        for key, name in SENSOR_NAMES.items():
+            i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name)
+            if i < 0:
+                raise ConfigError(f"the model has no sensor {name!r} (needed for {key})")
+            self._adr[key] = int(model.sensor_adr[i])
+        dt = float(model.opt.timestep)
+        self._every = {}
+        for key in SENSOR_NAMES:
+            s: SensorSpec = getattr(spec, key)
+            if s.rate_hz is None:
+                self._every[key] = 1
+                continue
+            n = 1.0 / (s.rate_hz * dt)
+            if abs(n - round(n)) > 1e-9 or round(n) < 1:
+                raise ConfigError(
+                    f"rate {s.rate_hz} Hz is not the physics rate {1 / dt:g} Hz divided by an "
+                    "integer",
+                    key=f"sensors.{key}.rate_hz",
+                )
+            self._every[key] = round(n)
+        self._std = {k: getattr(spec, k).std3() for k in SENSOR_NAMES}
+        self._bias = {k: tuple(getattr(spec, k).bias) for k in SENSOR_NAMES}
+        self.noisy = any(any(v) for v in self._std.values())
+        self.meas = Measurement()
+        self._held = {
+            "gyro": [0.0] * 3,
+            "accelerometer": [0.0] * 3,
+            "attitude": [1.0, 0.0, 0.0, 0.0],
+            "position": [0.0] * 3,
+            "velocity": [0.0] * 3,
+        }
+        self._noise = np.empty((0, 15))
+        self._k = 0
+
+    def reset(self) -> None:
+        self._rng.bit_generator.state = self._seed_state
+        self._noise = np.empty((0, 15))
+        self._k = 0
+
+    def read(self, t: float, step: int) -> Measurement:
+        """Sample the sensors due at physics step ``step`` and return the measurement."""
+        sd = self.data.sensordata.tolist()
+        if self.noisy:
+            if self._k >= len(self._noise):
+                self._noise = self._rng.standard_normal((self.BLOCK, 15))
+                self._noise_list = self._noise.tolist()
+                self._k = 0
+            n = self._noise_list[self._k]
+            self._k += 1
+        else:
+            n = None
+        for j, key in enumerate(("gyro", "accelerometer", "position", "velocity")):
+            if step % self._every[key]:
+                continue
+            a = self._adr[key]
+            s = self._std[key]
+            b = self._bias[key]
+            h = self._held[key]
+            o = 3 * j
+            if n is None:
+                h[0], h[1], h[2] = sd[a] + b[0], sd[a + 1] + b[1], sd[a + 2] + b[2]
+            else:
+                h[0] = sd[a] + b[0] + s[0] * n[o]
+                h[1] = sd[a + 1] + b[1] + s[1] * n[o + 1]
+                h[2] = sd[a + 2] + b[2] + s[2] * n[o + 2]
+        if step % self._every["attitude"] == 0:
+            a = self._adr["attitude"]
+            q = self._held["attitude"]
+            w, x, y, z = sd[a], sd[a + 1], sd[a + 2], sd[a + 3]
+            s = self._std["attitude"]
+            b = self._bias["attitude"]
+            if n is not None or any(b):
+                # right-multiply by the small rotation exp(½ δ), δ = bias + noise (body axes)
+                dx = b[0] + (s[0] * n[12] if n is not None else 0.0)
+                dy = b[1] + (s[1] * n[13] if n is not None else 0.0)
+                dz = b[2] + (s[2] * n[14] if n is not None else 0.0)
+                ang = math.sqrt(dx * dx + dy * dy + dz * dz)
+                if ang > 0.0:
+                    c, si = math.cos(ang / 2), math.sin(ang / 2) / ang
+                    ew, ex, ey, ez = c, dx * si, dy * si, dz * si
+                    w, x, y, z = (
+                        w * ew - x * ex - y * ey - z * ez,
+                        w * ex + x * ew + y * ez - z * ey,
+                        w * ey - x * ez + y * ew + z * ex,
+                        w * ez + x * ey - y * ex + z * ew,
+                    )
+            q[0], q[1], q[2], q[3] = w, x, y, z
+        m = self.meas
+        m.t = t
+        h = self._held
+        m.omega_b[:] = h["gyro"]
+        m.acc_b[:] = h["accelerometer"]
+        m.pos_w[:] = h["position"]
+        m.vel_w[:] = h["velocity"]
+        m.quat_wxyz[:] = h["attitude"]
+        m.euler_rpy[:] = quat_to_rpy(h["attitude"])
+        return m

@@ -1,0 +1,393 @@
+"""One flight: scenario → MuJoCo model → control callback → trace and metrics.
+
+Data flows one way. Every physics step MuJoCo calls :meth:`Simulation._callback` (installed with
+``mujoco.set_mjcb_control`` for this flight only, and removed afterwards even when the flight
+raises), which runs, in order:
+
+1. the fault layer (writes actuator gain/bias on its schedule: the only writer),
+2. the environment (disturbances, wind, drag → ``xfrc_applied``),
+3. at sensor/observer/controller ticks: sensors (noise from the seeded generator) → observer
+   bank → controller (measurement + reference + diagnosis) → allocator → ``data.ctrl``,
+4. the recorder (truth, reference, measurements, estimates, commands, fault truth).
+
+Rates are integer multiples of the physics step; anything else is a :class:`ConfigError`.
+A NaN state or command, or a MuJoCo instability warning, raises :class:`DivergenceError`; the
+flight stops, and everything recorded until then is kept in the result.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from controllers.base import ControllerContext
+from controllers.registry import controller_class, observer_class
+from uav_mj.allocation import PseudoInverseAllocator
+from uav_mj.config import parse
+from uav_mj.environment import Environment
+from uav_mj.errors import ConfigError, DivergenceError
+from uav_mj.faults import FaultLayer
+from uav_mj.params import NominalParams, find_vehicle_body
+from uav_mj.references import Reference
+from uav_mj.rotations import quat_to_rpy, rpy_to_quat
+from uav_mj.scenario import Scenario
+from uav_mj.scene import build_scene
+from uav_mj.sensors import SensorSuite
+from uav_mj.trace import Trace
+from uav_mj.types import Diagnosis, FaultBounds, ReferenceSample
+
+_BAD_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADCTRL,
+)
+#: |qvel| beyond this (m/s or rad/s) is a numerical blow-up, not a flight.
+_VEL_LIMIT = 1.0e4
+
+
+@dataclass
+class FlightResult:
+    """What a flight produced."""
+
+    scenario: Scenario
+    trace: dict[str, np.ndarray]
+    params: NominalParams
+    wall_s: float
+    physics_steps: int
+    diverged: bool = False
+    divergence: str | None = None
+    events: list[tuple[float, str]] = field(default_factory=list)
+    model_xml: str = ""
+
+
+def _divider(rate_hz: float, dt: float, key: str, source: str | None) -> int:
+    n = 1.0 / (rate_hz * dt)
+    if abs(n - round(n)) > 1e-9 or round(n) < 1:
+        raise ConfigError(
+            f"rate {rate_hz:g} Hz must be the physics rate {1 / dt:g} Hz divided by an integer "
+            f"(e.g. {1 / dt:g}, {0.5 / dt:g}, {0.25 / dt:g} Hz)",
+            source=source,
+            key=key,
+        )
+    return round(n)
+
+
+def _seed_streams(seed: int) -> tuple[np.random.Generator, ...]:
+    """Independent generators (sensors, wind, controller) from one seed."""
+    return tuple(
+        np.random.Generator(np.random.PCG64(s)) for s in np.random.SeedSequence(seed).spawn(3)
+    )
+
+
+class Simulation:
+    """Builds everything a scenario asks for; :meth:`run` flies it once."""
+
+    def __init__(self, scenario: Scenario):
+        sc = scenario
+        self.sc = sc
+        src = sc.source
+        dt = sc.sim.dt_physics
+        self.reference = Reference(sc.reference)
+        ts = np.linspace(0.0, sc.sim.duration_s, 400)
+        ref_pts = np.array([self.reference(t).pos_w for t in ts])
+        self.model, self.model_xml = build_scene(
+            sc.sim.airframe,
+            sc.arena,
+            reference_points=ref_pts,
+            wind_w=sc.wind.mean_w,
+            timestep=dt,
+            integrator=sc.sim.integrator,
+        )
+        m = self.model
+        self.data = mujoco.MjData(m)
+        self.body = find_vehicle_body(m)
+        self.params = NominalParams.from_model(m, sc.sim.airframe)
+        p = self.params
+        rng_sensors, rng_wind, self.rng_ctrl = _seed_streams(sc.sim.seed)
+
+        try:
+            self.faults = FaultLayer(m, sc.faults)
+        except ConfigError as exc:
+            raise ConfigError(str(exc), source=src) from exc
+        self.env = Environment(
+            m,
+            self.data,
+            self.body,
+            sc.disturbances,
+            sc.wind,
+            p.drag_linear,
+            p.drag_quadratic,
+            p.drag_angular,
+            p.mass,
+            p.inertia_diag,
+            rng_wind,
+        )
+        self.sensors = SensorSuite(m, self.data, sc.sensors, rng_sensors)
+
+        self.ctrl_div = _divider(sc.controller.rate_hz, dt, "controller.rate_hz", src)
+        cls = controller_class(sc.controller.name)
+        gains = parse(cls.Gains, sc.controller.gains, source=src, prefix="controller.gains")
+        knowledge = sc.controller.knowledge
+        ctx = ControllerContext(
+            params=p,
+            dt=self.ctrl_div * dt,
+            knowledge=knowledge,
+            bounds=FaultBounds(F=sc.controller.bounds_F, D=sc.controller.bounds_D),
+            oracle=self._oracle if knowledge == "oracle" else None,
+        )
+        self.controller = cls(ctx, gains)
+
+        self.observer = None
+        self.obs_div = 0
+        if sc.observer.enabled:
+            if p.kind != "rotor":
+                raise ConfigError(
+                    f"the observer bank needs a rotor airframe; {p.airframe!r} has channel "
+                    "actuators",
+                    source=src,
+                    key="observer.enabled",
+                )
+            self.obs_div = _divider(sc.observer.rate_hz, dt, "observer.rate_hz", src)
+            ocls = observer_class(sc.observer.name)
+            og = parse(ocls.Gains, sc.observer.gains, source=src, prefix="observer.gains")
+            self.observer = ocls(p, og, self.obs_div * dt)
+
+        self.allocator = PseudoInverseAllocator(p.B4, p.ctrl_min, p.ctrl_max)
+        self.n_steps = round(sc.sim.duration_s / dt)
+        n_samples = self.n_steps // self.ctrl_div + 1
+        self.trace = Trace(
+            n_samples,
+            p.nu,
+            len(getattr(self.controller, "telemetry_names", ())),
+            len(getattr(self.observer, "telemetry_names", ())) if self.observer else 0,
+        )
+        self.trace.names["ctrl_telemetry_names"] = list(
+            getattr(self.controller, "telemetry_names", ())
+        )
+        if self.observer is not None:
+            self.trace.names["obs_telemetry_names"] = list(self.observer.telemetry_names)
+        self.trace.names["actuator_names"] = list(p.actuator_names)
+        self._ref = ReferenceSample()
+        self._diag: Diagnosis | None = None
+        self._u = np.zeros(p.nu)
+        self._step = 0
+        self._j = 0
+
+    # ------------------------------------------------------------------------------------
+    def _oracle(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Fault truth, handed to controllers only when the scenario says knowledge = oracle."""
+        return self.faults.gain.copy(), self.faults.bias.copy(), self.env.disturbance(t)
+
+    def reset(self) -> None:
+        """Nominal model, initial state, all components reset (same seed ⇒ same flight)."""
+        m, d, sc = self.model, self.data, self.sc
+        self.faults.reset()
+        mujoco.mj_resetData(m, d)
+        ini = sc.initial
+        d.qpos[0:3] = ini.pos_w
+        d.qpos[3:7] = rpy_to_quat(*ini.rpy)
+        d.qvel[0:3] = ini.vel_w
+        d.qvel[3:6] = ini.omega_b
+        if ini.motors == "hover":
+            hover = self.allocator.allocate(np.array([self.params.weight, 0.0, 0.0, 0.0]))
+            if m.na:
+                d.act[:] = hover[: m.na]
+            d.ctrl[:] = hover
+        self.env.reset()
+        self.sensors.reset()
+        self.allocator.reset()
+        self.controller.reset()
+        if self.observer is not None:
+            self.observer.reset()
+        self._diag = None
+        self._u[:] = d.ctrl
+        self._step = 0
+        self._j = 0
+        self.trace.n = 0
+        mujoco.mj_forward(m, d)
+
+    # ------------------------------------------------------------------------------------
+    def _callback(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        k = self._step
+        self._step = k + 1
+        t = d.time
+        self.faults.apply(t)
+        self.env.apply(t)
+        ctrl_tick = k % self.ctrl_div == 0
+        obs_tick = self.observer is not None and k % self.obs_div == 0
+        if not (ctrl_tick or obs_tick):
+            return
+        meas = self.sensors.read(t, k)
+        if obs_tick:
+            self._diag = self.observer.step(t, meas, self._u)
+        if not ctrl_tick:
+            return
+        ref = self._ref
+        self.reference.sample(t, ref)
+        c = self.controller
+        out = c.compute(t, meas, ref, self._diag)
+        if c.output == "wrench":
+            know = c_knowledge = self.sc.controller.knowledge
+            if self.params.kind == "rotor":
+                if know == "oracle":
+                    self.allocator.set_effectiveness(self.faults.gain, self.faults.bias)
+                elif c_knowledge == "estimated" and self._diag is not None:
+                    self.allocator.set_effectiveness(self._diag.est_gain)
+            u = self.allocator.allocate(out, out=self._u)
+            wrench = out
+        else:
+            u = self._u
+            u[:] = out
+            wrench = self.params.B4 @ u
+        s = float(u.sum())
+        if not math.isfinite(s):
+            raise DivergenceError(f"controller {c.name!r} returned a non-finite command {u}", t)
+        d.ctrl[:] = u
+        self._record(t, d, ref, meas, wrench)
+
+    def _record(
+        self, t: float, d: mujoco.MjData, ref: ReferenceSample, meas: Any, wrench: Any
+    ) -> None:
+        j = self._j
+        A = self.trace.arrays
+        if j >= len(A["t"]):
+            return
+        self._j = j + 1
+        self.trace.n = j + 1
+        A["t"][j] = t
+        A["pos_w"][j] = d.qpos[0:3]
+        A["quat_wxyz"][j] = d.qpos[3:7]
+        A["euler_rpy"][j] = quat_to_rpy(d.qpos[3:7])
+        A["vel_w"][j] = d.qvel[0:3]
+        A["omega_b"][j] = d.qvel[3:6]
+        A["ref_pos_w"][j] = ref.pos_w
+        A["ref_vel_w"][j] = ref.vel_w
+        A["ref_yaw"][j] = ref.yaw
+        A["desired_rpy"][j] = self.controller.desired_rpy
+        A["wrench_cmd"][j] = wrench
+        A["thrust_cmd"][j] = d.ctrl
+        A["fault_gain"][j] = self.faults.gain
+        A["fault_bias"][j] = self.faults.bias
+        A["wind_w"][j] = self.env.wind_w
+        A["meas_pos_w"][j] = meas.pos_w
+        A["meas_vel_w"][j] = meas.vel_w
+        A["meas_euler_rpy"][j] = meas.euler_rpy
+        A["meas_omega_b"][j] = meas.omega_b
+        A["meas_acc_b"][j] = meas.acc_b
+        tel = getattr(self.controller, "telemetry", None)
+        if tel is not None and len(tel):
+            A["ctrl_telemetry"][j] = tel
+        if self._diag is not None:
+            A["est_gain"][j] = self._diag.est_gain
+            A["fault_class"][j] = self._diag.fault_class
+            if len(A["obs_telemetry"][j]):
+                A["obs_telemetry"][j] = self.observer.telemetry
+
+    # ------------------------------------------------------------------------------------
+    def _check(self, d: mujoco.MjData) -> None:
+        w = d.warning.number
+        for i in _BAD_WARNINGS:
+            if w[i]:
+                name = mujoco.mjtWarning(i).name
+                raise DivergenceError(f"MuJoCo warning {name} (instability)", d.time)
+        q = d.qvel
+        if not (math.isfinite(q[0] + q[1] + q[2] + q[3] + q[4] + q[5])):
+            raise DivergenceError("non-finite velocity", d.time)
+        if max(abs(q[0]), abs(q[1]), abs(q[2]), abs(q[3]), abs(q[4]), abs(q[5])) > _VEL_LIMIT:
+            raise DivergenceError(f"velocity beyond {_VEL_LIMIT:g} (numerical blow-up)", d.time)
+
+    def run(
+        self,
+        *,
+        progress: bool = False,
+        on_sample: Callable[[Simulation, int], None] | None = None,
+        sample_every: int = 0,
+    ) -> FlightResult:
+        """Fly the scenario once from :meth:`reset`.
+
+        ``on_sample(sim, step)`` is called every ``sample_every`` physics steps (the video
+        renderer); it must not write to the model or data.
+        """
+        self.reset()
+        m, d = self.model, self.data
+        n, div = self.n_steps, self.ctrl_div
+        A = self.trace.arrays
+        diverged, reason = False, None
+        bar = None
+        if progress and self.sc.sim.duration_s > 1.0:
+            from tqdm import tqdm
+
+            bar = tqdm(
+                total=round(self.sc.sim.duration_s, 3),
+                unit="s sim",
+                leave=False,
+                bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s sim [{elapsed}<{remaining}]",
+            )
+        previous = mujoco.get_mjcb_control()
+        if previous is not None:
+            raise RuntimeError("another MuJoCo control callback is installed; one flight at a time")
+        t_wall = time.perf_counter()
+        mujoco.set_mjcb_control(self._callback)
+        steps = 0
+        try:
+            if on_sample is not None and sample_every:
+                on_sample(self, 0)
+            while steps < n:
+                chunk = min(div, n - steps)
+                j = self._j
+                mujoco.mj_step(m, d, chunk)
+                steps += chunk
+                if j < self._j:
+                    A["actuator_force"][j] = d.actuator_force
+                if (steps // div) % 10 == 0:
+                    self._check(d)
+                if on_sample is not None and sample_every and steps % sample_every == 0:
+                    on_sample(self, steps)
+                if bar is not None and (steps // div) % 100 == 0:
+                    bar.n = round(d.time, 3)
+                    bar.refresh()
+            self._check(d)
+            # one last sample at t = duration so the trace covers the whole flight
+            if self._j < len(A["t"]):
+                self.faults.apply(d.time)
+                self._callback_final(d)
+        except DivergenceError as exc:
+            diverged, reason = True, f"{exc.reason} (t = {exc.t:.3f} s)"
+        finally:
+            mujoco.set_mjcb_control(None)
+            if bar is not None:
+                bar.close()
+        wall = time.perf_counter() - t_wall
+        events = list(getattr(self.observer, "events", [])) if self.observer else []
+        return FlightResult(
+            scenario=self.sc,
+            trace=self.trace.finalize(),
+            params=self.params,
+            wall_s=wall,
+            physics_steps=steps,
+            diverged=diverged,
+            divergence=reason,
+            events=events,
+            model_xml=self.model_xml,
+        )
+
+    def _callback_final(self, d: mujoco.MjData) -> None:
+        """Record the state at the end time (no control applied after it)."""
+        meas = self.sensors.read(d.time, self._step)
+        ref = self._ref
+        self.reference.sample(d.time, ref)
+        wrench = self.trace.arrays["wrench_cmd"][max(self._j - 1, 0)].copy()
+        self._record(d.time, d, ref, meas, wrench)
+        self.trace.arrays["actuator_force"][self._j - 1] = d.actuator_force
+
+
+def fly(scenario: Scenario, **kw: Any) -> FlightResult:
+    """Build and fly a scenario once."""
+    return Simulation(scenario).run(**kw)

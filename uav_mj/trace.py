@@ -1,0 +1,74 @@
+"""The flight trace: arrays sampled at the control rate (the ``trace.npz`` contract).
+
+Every array is a fresh NumPy buffer owned by the trace (never a view of ``MjData``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+#: name → (shape per sample as a function of nu, description). The README documents these.
+def schema(nu: int, n_tel: int, n_obs_tel: int) -> dict[str, tuple[tuple[int, ...], str]]:
+    return {
+        "t": ((), "time, s"),
+        "pos_w": ((3,), "true position of the CoM, world, m"),
+        "vel_w": ((3,), "true velocity, world, m/s"),
+        "quat_wxyz": ((4,), "true attitude, body→world, scalar first"),
+        "euler_rpy": ((3,), "true ZYX Euler angles (roll, pitch, yaw), rad"),
+        "omega_b": ((3,), "true body angular rate, rad/s"),
+        "ref_pos_w": ((3,), "reference position, world, m"),
+        "ref_vel_w": ((3,), "reference velocity, world, m/s"),
+        "ref_yaw": ((), "reference yaw, rad"),
+        "desired_rpy": ((3,), "attitude the controller asked for, rad"),
+        "wrench_cmd": ((4,), "[Fz, τx, τy, τz] commanded (N, N·m, body)"),
+        "thrust_cmd": ((nu,), "ctrl sent to each actuator (N or N·m)"),
+        "actuator_force": ((nu,), "force MuJoCo applied (after lag and fault)"),
+        "fault_gain": ((nu,), "truth: effectiveness 1 − ρ"),
+        "fault_bias": ((nu,), "truth: actuator bias f (N or N·m)"),
+        "wind_w": ((3,), "truth: wind velocity, world, m/s"),
+        "meas_pos_w": ((3,), "measured position (motion capture), m"),
+        "meas_vel_w": ((3,), "measured velocity, m/s"),
+        "meas_euler_rpy": ((3,), "measured attitude, rad"),
+        "meas_omega_b": ((3,), "gyro, rad/s"),
+        "meas_acc_b": ((3,), "accelerometer (specific force), m/s²"),
+        "ctrl_telemetry": ((n_tel,), "controller telemetry (names in ctrl_telemetry_names)"),
+        "est_gain": ((nu,), "observer bank: estimated effectiveness 1 − β̂ (NaN: no bank)"),
+        "fault_class": ((nu,), "observer bank: 0 healthy, 1 gain fault, 2 failure (−1: no bank)"),
+        "obs_telemetry": ((n_obs_tel,), "observer telemetry (names in obs_telemetry_names)"),
+    }
+
+
+class Trace:
+    """Preallocated recording buffers; ``n`` samples filled so far."""
+
+    def __init__(self, n_max: int, nu: int, n_tel: int = 0, n_obs_tel: int = 0):
+        self.n = 0
+        self.arrays: dict[str, np.ndarray] = {}
+        for name, (shape, _) in schema(nu, n_tel, n_obs_tel).items():
+            dtype = np.int8 if name == "fault_class" else float
+            self.arrays[name] = np.zeros((n_max, *shape), dtype=dtype)
+        self.arrays["est_gain"][:] = np.nan
+        self.arrays["fault_class"][:] = -1
+        self.names: dict[str, list[str]] = {}
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.arrays[name][: self.n]
+
+    def finalize(self) -> dict[str, np.ndarray]:
+        """Arrays truncated to the samples actually recorded (copies)."""
+        out = {k: v[: self.n].copy() for k, v in self.arrays.items()}
+        for k, names in self.names.items():
+            out[k] = np.array(names, dtype=str)
+        return out
+
+
+def save_trace(path: str | Path, arrays: dict[str, np.ndarray]) -> None:
+    np.savez_compressed(path, **arrays)
+
+
+def load_trace(path: str | Path) -> dict[str, np.ndarray]:
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}

@@ -1,0 +1,84 @@
+"""Plain data passed between the simulation, controllers and observers.
+
+Names carry frame and unit: ``_w`` world (z up), ``_b`` body (x forward, z up),
+``quat_wxyz`` is MuJoCo's scalar-first quaternion, angles in radians.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(slots=True)
+class Measurement:
+    """What the sensors report at one control step (noise, bias and sample-and-hold applied).
+
+    The simulation updates one instance in place every control step: a controller that wants to
+    keep a value must copy it.
+
+    Attributes
+    ----------
+    t : float
+        Time stamp, s.
+    pos_w, vel_w : ndarray (3,)
+        Motion-capture position (m) and velocity (m/s) of the IMU site, world frame.
+    quat_wxyz : ndarray (4,)
+        Attitude estimate, body to world, scalar first.
+    euler_rpy : ndarray (3,)
+        The same attitude as ZYX Euler angles (roll φ, pitch θ, yaw ψ), rad.
+    omega_b : ndarray (3,)
+        Gyro: body angular rate (p, q, r), rad/s.
+    acc_b : ndarray (3,)
+        Accelerometer: specific force in body axes, m/s² (reads +g on z at rest).
+    """
+
+    t: float = 0.0
+    pos_w: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    vel_w: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    quat_wxyz: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    euler_rpy: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    omega_b: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    acc_b: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+@dataclass(slots=True)
+class ReferenceSample:
+    """Reference at one instant, with analytic derivatives.
+
+    ``pos_w``, ``vel_w``, ``acc_w`` (3,), world, m, m/s, m/s²; ``yaw``, ``yaw_rate``,
+    ``yaw_acc`` in rad, rad/s, rad/s².
+    """
+
+    pos_w: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    vel_w: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    acc_w: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    yaw: float = 0.0
+    yaw_rate: float = 0.0
+    yaw_acc: float = 0.0
+
+
+@dataclass(slots=True)
+class Diagnosis:
+    """Output of a fault-observer bank, per actuator.
+
+    ``est_gain`` (nu,) is the estimated effectiveness 1 − β̂ (1 healthy, 0 failed);
+    ``fault_class`` (nu,) is 0 healthy, 1 gain fault, 2 failure; ``isolated`` is the index of the
+    actuator the bank blames (−1: none).
+    """
+
+    est_gain: np.ndarray
+    fault_class: np.ndarray
+    isolated: int = -1
+
+
+@dataclass(frozen=True)
+class FaultBounds:
+    """Known bounds of seed 000 Assumption 2, per channel ``[z, roll, pitch, yaw]``.
+
+    ``F`` bounds the actuator bias |f_j| (N or N·m), ``D`` the disturbance |d_j| (m/s², rad/s²).
+    """
+
+    F: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    D: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)

@@ -11,7 +11,8 @@ flies the 0.625 kg quad, the 7.5 kg hex and the 2 kg wrench benchmark.
 * Attitude loop (P on the Euler error, yaw error wrapped) → desired body rates.
 * Rate loop (PI) → torques ``τ = I (k_p e_ω + k_i ∫e_ω) + ω × I ω``.
 
-Integrators are clamped (anti-windup). Plain floats and ``math`` in the per-step code.
+Integrators are clamped and the position integrator runs only within ``i_pos_zone`` of
+the reference (anti-windup on large steps). Plain floats and ``math`` in the per-step code.
 """
 
 from __future__ import annotations
@@ -32,6 +33,8 @@ class PIDGains:
     kd_pos: tuple[float, float, float] = field(default=(3.2, 3.2, 4.5), metadata=rng(ge=0))
     ki_pos: tuple[float, float, float] = field(default=(0.5, 0.5, 1.0), metadata=rng(ge=0))
     i_pos_limit: float = field(default=2.0, metadata=rng(ge=0, doc="m/s², per axis"))
+    #: integrate the position error only inside this band (m): no wind-up on large steps
+    i_pos_zone: float = field(default=0.3, metadata=rng(ge=0))
     kp_att: tuple[float, float, float] = field(default=(8.0, 8.0, 4.0), metadata=rng(ge=0))
     kp_rate: tuple[float, float, float] = field(default=(30.0, 30.0, 15.0), metadata=rng(ge=0))
     ki_rate: tuple[float, float, float] = field(default=(5.0, 5.0, 2.0), metadata=rng(ge=0))
@@ -81,9 +84,13 @@ class CascadedPID:
         lim = g.i_pos_limit
         ip = self.i_pos
         kp, kd, ki = g.kp_pos, g.kd_pos, g.ki_pos
-        ip[0] = min(lim, max(-lim, ip[0] + ki[0] * ex * dt))
-        ip[1] = min(lim, max(-lim, ip[1] + ki[1] * ey * dt))
-        ip[2] = min(lim, max(-lim, ip[2] + ki[2] * ez * dt))
+        zone = g.i_pos_zone
+        if abs(ex) < zone:
+            ip[0] = min(lim, max(-lim, ip[0] + ki[0] * ex * dt))
+        if abs(ey) < zone:
+            ip[1] = min(lim, max(-lim, ip[1] + ki[1] * ey * dt))
+        if abs(ez) < zone:
+            ip[2] = min(lim, max(-lim, ip[2] + ki[2] * ez * dt))
         ax = rax + kp[0] * ex + kd[0] * (rvx - vx) + ip[0]
         ay = ray + kp[1] * ey + kd[1] * (rvy - vy) + ip[1]
         az = raz + kp[2] * ez + kd[2] * (rvz - vz) + ip[2]

@@ -112,9 +112,8 @@ def convert(tp: Any, value: Any, key: str, source: str | None) -> Any:
                 source=source,
                 key=key,
             )
-        return tuple(
-            convert(a, v, f"{key}[{i}]", source) for i, (a, v) in enumerate(zip(args, value, strict=True))
-        )
+        pairs = enumerate(zip(args, value, strict=True))
+        return tuple(convert(a, v, f"{key}[{i}]", source) for i, (a, v) in pairs)
     if origin is dict:
         if not isinstance(value, dict):
             raise ConfigError(f"expected a table, got {value!r}", source=source, key=key)

@@ -3,7 +3,8 @@
 Per actuator ``j`` the applied force is, with MuJoCo's ``gaintype="fixed"``,
 ``biastype="affine"`` actuators,
 
-    force_j = gain_j · act_j + bias_j,   gain_j = ḡ_j · Π_k (1 − ρ_k(t)),   bias_j = b̄_j + Σ_k f_k(t)
+    force_j = gain_j · act_j + bias_j,
+    gain_j = ḡ_j · Π_k (1 − ρ_k(t)),   bias_j = b̄_j + Σ_k f_k(t)
 
 which is seed 000 eq. 1 (U = u(1 − ρ) + α f) applied inside the
 physics. A ``failure`` forces

@@ -180,6 +180,11 @@ class Simulation:
         self._step = 0
         self._j = 0
 
+    @property
+    def diagnosis(self) -> Diagnosis | None:
+        """The observer bank's latest diagnosis (None without a bank); read-only use."""
+        return self._diag
+
     # ------------------------------------------------------------------------------------
     def _oracle(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Fault truth, handed to controllers only when the scenario says knowledge = oracle."""
@@ -234,11 +239,12 @@ class Simulation:
         c = self.controller
         out = c.compute(t, meas, ref, self._diag)
         if c.output == "wrench":
-            know = c_knowledge = self.sc.controller.knowledge
+            know = self.sc.controller.knowledge
             if self.params.kind == "rotor":
+                # fault-aware allocation: the knowledge the scenario grants, and nothing more
                 if know == "oracle":
                     self.allocator.set_effectiveness(self.faults.gain, self.faults.bias)
-                elif c_knowledge == "estimated" and self._diag is not None:
+                elif know == "estimated" and self._diag is not None:
                     self.allocator.set_effectiveness(self._diag.est_gain)
             u = self.allocator.allocate(out, out=self._u)
             wrench = out

@@ -1,0 +1,174 @@
+"""Closed-loop flights in MuJoCo with the cascaded PID, determinism, divergence handling."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from tests.conftest import make_scenario
+from uav_mj.errors import DivergenceError
+from uav_mj.simulation import Simulation
+
+pytestmark = pytest.mark.integration
+
+#: Pixhawk-class IMU and motion-capture noise (README "Sensors")
+NOISE = {
+    "gyro": {"noise_std": 0.003},
+    "accelerometer": {"noise_std": 0.03},
+    "attitude": {"noise_std": 0.002},
+    "position": {"noise_std": 0.001, "rate_hz": 100.0},
+    "velocity": {"noise_std": 0.005, "rate_hz": 100.0},
+}
+AIRFRAMES = ("pixhawk_quad", "tilted_hex", "wrench_quad")
+
+
+def _err(tr):
+    return np.linalg.norm(tr["pos_w"] - tr["ref_pos_w"], axis=1)
+
+
+@pytest.mark.parametrize("airframe", AIRFRAMES)
+def test_pid_hovers_within_5_cm_with_sensor_noise(airframe):
+    sc = make_scenario(
+        airframe,
+        sim={"duration_s": 5.0},
+        initial={"pos_w": [0.0, 0.0, 1.0]},
+        reference={"kind": "hover", "pos_w": [0.0, 0.0, 1.0]},
+        sensors=NOISE,
+    )
+    res = Simulation(sc).run()
+    assert not res.diverged
+    e = _err(res.trace)
+    assert e.max() < 0.05, f"{airframe}: hover error {e.max():.3f} m"
+    assert len(res.trace["t"]) == 5001 and res.trace["t"][-1] == pytest.approx(5.0)
+
+
+@pytest.mark.parametrize("airframe", AIRFRAMES)
+def test_pid_tracks_the_seed002_step_and_the_seed000_helix(airframe):
+    step = make_scenario(
+        airframe,
+        sim={"duration_s": 6.0},
+        reference={"kind": "step", "pos_w": [1.0, 1.0, 1.0], "yaw": 0.3},
+        sensors=NOISE,
+    )
+    tr = Simulation(step).run().trace
+    e = _err(tr)
+    late = tr["t"] >= 5.0
+    # settles: within 5 cm of the 1.73 m step after 5 s, yaw within 0.02 rad of 0.3 rad
+    assert e[late].max() < 0.05, f"{airframe}: step error {e[late].max():.3f} m after 5 s"
+    assert abs(tr["euler_rpy"][-1, 2] - 0.3) < 0.02
+    helix = make_scenario(
+        airframe,
+        sim={"duration_s": 8.0},
+        reference={"kind": "helix", "yaw": np.pi / 3},
+        sensors=NOISE,
+    )
+    tr = Simulation(helix).run().trace
+    e = _err(tr)
+    # after the 4 s transient from the origin to the helix start (1, 2, 5), the lag stays < 10 cm
+    assert e[tr["t"] >= 4.0].max() < 0.10, f"{airframe}: helix error {e[tr['t'] >= 4].max():.3f}"
+
+
+def test_same_seed_identical_trace_different_seed_different_noise():
+    sc = make_scenario(
+        "pixhawk_quad",
+        sim={"duration_s": 1.0, "seed": 3},
+        reference={"kind": "step", "pos_w": [0.5, 0.0, 0.5]},
+        sensors=NOISE,
+        wind={"mean_w": [2.0, 0.0, 0.0], "gust_std": 0.5},
+        faults=[
+            {
+                "actuator": "rotor2",
+                "type": "loss",
+                "profile": {"kind": "step", "t0": 0.5, "value": 0.2},
+            }
+        ],
+    )
+    a = Simulation(sc).run().trace
+    b = Simulation(sc).run().trace
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    c = Simulation(sc.replace(sim=sc.sim.__class__(**{**sc.sim.__dict__, "seed": 4}))).run().trace
+    assert not np.array_equal(a["meas_omega_b"], c["meas_omega_b"])
+    assert not np.array_equal(a["wind_w"], c["wind_w"])
+
+
+def test_reset_and_rerun_on_the_same_simulation_is_identical():
+    sc = make_scenario("tilted_hex", sim={"duration_s": 0.5}, sensors=NOISE)
+    sim = Simulation(sc)
+    a = sim.run().trace
+    b = sim.run().trace
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_logged_arrays_do_not_share_memory_with_mjdata():
+    sim = Simulation(make_scenario("pixhawk_quad", sim={"duration_s": 0.2}))
+    res = sim.run()
+    d = sim.data
+    for name, arr in res.trace.items():
+        for buf in (d.qpos, d.qvel, d.ctrl, d.actuator_force, d.sensordata, d.act):
+            assert not np.shares_memory(arr, buf), name
+    # and the measurement the controller saw is a copy, not the sensor buffer
+    assert not np.shares_memory(sim.sensors.meas.omega_b, d.sensordata)
+
+
+def test_fault_truth_is_logged_and_applied_force_follows_it():
+    sc = make_scenario(
+        "pixhawk_quad",
+        sim={"duration_s": 1.0},
+        faults=[
+            {
+                "actuator": "rotor3",
+                "type": "loss",
+                "profile": {"kind": "step", "t0": 0.5, "value": 0.3},
+            }
+        ],
+    )
+    tr = Simulation(sc).run().trace
+    t = tr["t"]
+    assert (tr["fault_gain"][t < 0.5, 2] == 1.0).all()
+    assert tr["fault_gain"][t >= 0.5, 2] == pytest.approx(0.7)
+    assert (tr["fault_gain"][:, [0, 1, 3]] == 1.0).all()
+
+
+def test_divergence_stops_the_flight_with_a_message_and_keeps_the_log():
+    # a 1e6 N·m torque kick at t = 0.3 s spins the 2.3e-3 kg·m² quad beyond any physical rate
+    sc = make_scenario(
+        "pixhawk_quad",
+        sim={"duration_s": 5.0},
+        disturbances=[
+            {"kind": "torque", "axis": "x", "profile": {"kind": "step", "t0": 0.3, "value": 1e6}}
+        ],
+        sensors=NOISE,
+    )
+    sim = Simulation(sc)
+    res = sim.run()
+    assert res.diverged, "expected a blow-up"
+    assert "t = 0.3" in res.divergence
+    n = len(res.trace["t"])
+    # everything up to the blow-up is kept (checks run every 10 control steps)
+    assert 300 <= n <= 312
+    assert np.isfinite(res.trace["pos_w"][:300]).all()
+    assert mujoco.get_mjcb_control() is None
+
+
+def test_callback_is_removed_when_the_controller_raises():
+    sim = Simulation(make_scenario("pixhawk_quad", sim={"duration_s": 0.5}))
+
+    def boom(*_a, **_k):
+        raise ZeroDivisionError("controller bug")
+
+    sim.controller.compute = boom
+    with pytest.raises(ZeroDivisionError):
+        sim.run()
+    assert mujoco.get_mjcb_control() is None
+
+
+def test_nan_command_is_a_divergence():
+    sim = Simulation(make_scenario("pixhawk_quad", sim={"duration_s": 0.5}))
+    sim.controller.compute = lambda *a: np.full(4, np.nan)
+    res = sim.run()
+    assert res.diverged and "non-finite command" in res.divergence
+    assert mujoco.get_mjcb_control() is None
+    assert issubclass(DivergenceError, RuntimeError)

@@ -1,0 +1,163 @@
+"""Benchmarks: cost per physics step against bare MuJoCo, real-time factors, rendering, campaigns.
+
+Run ``python scripts/bench.py`` (add ``--quick`` for shorter runs, ``--only flights`` etc.).
+Every figure the README quotes comes from this script; it prints a markdown table.
+
+The ratio column is (our µs per physics step) / (MuJoCo's own ``mj_step`` on the same compiled
+scene with no Python callback): the overhead of sensors, controller, observer, fault layer,
+environment and recording, all in Python.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from uav_mj.scenario import load_scenario, scenario_from_dict  # noqa: E402
+from uav_mj.simulation import Simulation  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+
+NOISE = {
+    "gyro": {"noise_std": 0.003},
+    "accelerometer": {"noise_std": 0.03},
+    "attitude": {"noise_std": 0.002},
+    "position": {"noise_std": 0.001, "rate_hz": 100.0},
+    "velocity": {"noise_std": 0.005, "rate_hz": 100.0},
+}
+
+
+def bare_mujoco_us(model: mujoco.MjModel, steps: int = 20000) -> float:
+    """µs per ``mj_step`` of ``model`` with constant hover controls and no callback."""
+    d = mujoco.MjData(model)
+    if model.nkey:
+        mujoco.mj_resetDataKeyframe(model, d, 0)
+    assert mujoco.get_mjcb_control() is None
+    mujoco.mj_step(model, d, 100)
+    best = float("inf")
+    for _ in range(3):
+        t = time.perf_counter()
+        mujoco.mj_step(model, d, steps)
+        best = min(best, (time.perf_counter() - t) / steps * 1e6)
+    return best
+
+
+def bench_scenario(sc, repeats: int = 3) -> dict:
+    """µs per physics step of a full flight (best of ``repeats``), and the bare-MuJoCo ratio."""
+    sim = Simulation(sc)
+    best = float("inf")
+    for _ in range(repeats):
+        res = sim.run()
+        best = min(best, res.wall_s / res.physics_steps * 1e6)
+    bare = bare_mujoco_us(sim.model)
+    return {
+        "us_per_step": best,
+        "bare_us": bare,
+        "ratio": best / bare,
+        "rtf": 1e6 * sc.sim.dt_physics / best,
+        "diverged": res.diverged,
+    }
+
+
+def flight_cases(duration: float) -> list[tuple[str, object]]:
+    cases = []
+    for af in ("pixhawk_quad", "tilted_hex", "wrench_quad"):
+        sc = scenario_from_dict(
+            {
+                "name": f"{af}_pid_hover",
+                "sim": {"airframe": af, "duration_s": duration},
+                "initial": {"pos_w": [0.0, 0.0, 1.0]},
+                "reference": {"kind": "hover", "pos_w": [0.0, 0.0, 1.0]},
+                "controller": {"name": "pid", "rate_hz": 1000.0},
+                "sensors": NOISE,
+                "output": {"rrd": False},
+            },
+            source="bench",
+        )
+        cases.append((f"{af} · pid 1 kHz · hover, noise", sc))
+    for path, label in (
+        ("scenarios/s002_step.toml", "pixhawk_quad · ftsmc · S002 step"),
+        ("scenarios/s000_quad.toml", "pixhawk_quad · rgftsmc · S000 faults"),
+        ("scenarios/s000_fault.toml", "wrench_quad · rgftsmc · S000 faults"),
+        ("scenarios/s001_flight.toml", "tilted_hex · bsmc + EKF bank · S001 flight"),
+    ):
+        p = REPO / path
+        if p.exists():
+            cases.append((label, load_scenario(p, ["output.rrd=false"], duration=duration)))
+    return cases
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="short flights (CI smoke run)")
+    ap.add_argument(
+        "--only",
+        choices=("flights", "render", "campaign", "rotorpy"),
+        action="append",
+        help="run only these sections (repeatable)",
+    )
+    ap.add_argument("--rotorpy", action="store_true", help="also fly RotorPy's SE3 hover")
+    a = ap.parse_args(argv)
+    sections = set(a.only or ("flights", "render", "campaign"))
+    if a.rotorpy:
+        sections.add("rotorpy")
+    duration = 1.0 if a.quick else 5.0
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
+        f"Python {platform.python_version()}, MuJoCo {mujoco.__version__}, numpy {np.__version__}"
+    )
+    if "flights" in sections:
+        print("\n| flight | µs / physics step | bare MuJoCo µs | ratio | real-time factor |")
+        print("|---|---:|---:|---:|---:|")
+        for label, sc in flight_cases(duration):
+            r = bench_scenario(sc, repeats=1 if a.quick else 3)
+            flag = " (diverged)" if r["diverged"] else ""
+            print(
+                f"| {label}{flag} | {r['us_per_step']:.1f} | {r['bare_us']:.2f} | "
+                f"{r['ratio']:.1f}× | {r['rtf']:.0f}× |"
+            )
+    if "render" in sections:
+        try:
+            from uav_mj.render import benchmark_fps
+        except ImportError as exc:
+            print(f"\nrender: not available ({exc})")
+        else:
+            for af in ("pixhawk_quad", "tilted_hex"):
+                fps = benchmark_fps(af, 640, 480, frames=30 if a.quick else 120)
+                print(f"\nrender {af} 640×480: {fps:.0f} frames/s")
+    if "campaign" in sections:
+        try:
+            from uav_mj.campaign import throughput
+        except ImportError as exc:
+            print(f"\ncampaign: not available ({exc})")
+        else:
+            camp = REPO / "campaigns" / "bench_small.toml"
+            if camp.exists():
+                f1 = throughput(camp, 1)
+                f2 = throughput(camp, 2)
+                print(
+                    f"\ncampaign {camp.name}: {f1:.1f} flights/min (1 worker), {f2:.1f} (2), "
+                    f"scaling {f2 / f1:.2f}×"
+                )
+    if "rotorpy" in sections:
+        try:
+            from scripts.bench_rotorpy import rotorpy_hover_rtf
+        except ImportError as exc:
+            print(f"\nrotorpy: not installed ({exc})")
+        else:
+            print(f"\nRotorPy SE3 hover at 1 kHz: {rotorpy_hover_rtf():.2f}× real time")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

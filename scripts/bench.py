@@ -20,11 +20,11 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
+import mujoco
+import numpy as np
 
-from uav_mj.scenario import load_scenario, scenario_from_dict  # noqa: E402
-from uav_mj.simulation import Simulation  # noqa: E402
+from uav_mj.scenario import load_scenario, scenario_from_dict
+from uav_mj.simulation import Simulation
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -37,8 +37,9 @@ class PIDGains:
     i_pos_zone: float = field(default=0.3, metadata=rng(ge=0))
     kp_att: tuple[float, float, float] = field(default=(8.0, 8.0, 4.0), metadata=rng(ge=0))
     kp_rate: tuple[float, float, float] = field(default=(30.0, 30.0, 15.0), metadata=rng(ge=0))
-    ki_rate: tuple[float, float, float] = field(default=(5.0, 5.0, 2.0), metadata=rng(ge=0))
-    i_rate_limit: float = field(default=5.0, metadata=rng(ge=0, doc="rad/s², per axis"))
+    ki_rate: tuple[float, float, float] = field(default=(20.0, 20.0, 5.0), metadata=rng(ge=0))
+    #: large enough to cancel a 30 % rotor loss on the quad (0.06 N·m ≈ 25 rad/s² · Iy)
+    i_rate_limit: float = field(default=60.0, metadata=rng(ge=0, doc="rad/s², per axis"))
     max_tilt_deg: float = field(default=35.0, metadata=rng(gt=0, lt=90))
     max_rate: float = field(default=6.0, metadata=rng(gt=0, doc="rad/s"))
 

@@ -18,6 +18,7 @@ CONTROLLERS: dict[str, str] = {
     "nftsmc": "controllers.nftsmc:NFTSMC",
     "rbf_smc": "controllers.rbf_smc:RBFSMC",
     "backstepping_smc": "controllers.backstepping:BacksteppingSMC",
+    "template": "controllers.template:TemplateController",
 }
 
 OBSERVERS: dict[str, str] = {

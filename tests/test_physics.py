@@ -90,3 +90,14 @@ def test_free_fall_follows_half_g_t_squared():
         mujoco.mj_step(model, data)
     t = data.time
     assert abs((z0 - data.qpos[2]) - 0.5 * 9.81 * t * t) < 1e-9
+
+
+def test_vectorised_euler_equals_the_scalar_conversion():
+    from uav_mj.rotations import quat_to_rpy, quat_to_rpy_array, rpy_to_quat
+
+    rng = np.random.default_rng(0)
+    angles = rng.uniform([-3, -1.5, -3], [3, 1.5, 3], size=(200, 3))
+    q = np.array([rpy_to_quat(*a) for a in angles])
+    np.testing.assert_allclose(quat_to_rpy_array(q), angles, atol=1e-12)
+    # numpy and math round differently in the last bit
+    np.testing.assert_allclose(quat_to_rpy_array(q), [quat_to_rpy(x) for x in q], atol=1e-15)

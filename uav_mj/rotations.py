@@ -22,6 +22,16 @@ def quat_to_rpy(q: np.ndarray) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
+def quat_to_rpy_array(q: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`quat_to_rpy` for (N, 4) quaternions → (N, 3) angles."""
+    q = np.asarray(q, dtype=float)
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.stack([roll, pitch, yaw], axis=1)
+
+
 def rpy_to_quat(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """Unit quaternion (w, x, y, z) of ZYX Euler angles."""
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)

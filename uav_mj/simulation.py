@@ -35,7 +35,7 @@ from uav_mj.errors import ConfigError, DivergenceError
 from uav_mj.faults import FaultLayer
 from uav_mj.params import NominalParams, find_vehicle_body
 from uav_mj.references import Reference
-from uav_mj.rotations import quat_to_rpy, rpy_to_quat
+from uav_mj.rotations import rpy_to_quat
 from uav_mj.scenario import Scenario
 from uav_mj.scene import build_scene
 from uav_mj.sensors import SensorSuite
@@ -270,7 +270,6 @@ class Simulation:
         A["t"][j] = t
         A["pos_w"][j] = d.qpos[0:3]
         A["quat_wxyz"][j] = d.qpos[3:7]
-        A["euler_rpy"][j] = quat_to_rpy(d.qpos[3:7])
         A["vel_w"][j] = d.qvel[0:3]
         A["omega_b"][j] = d.qvel[3:6]
         A["ref_pos_w"][j] = ref.pos_w

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from uav_mj.rotations import quat_to_rpy_array
+
 
 #: name → (shape per sample as a function of nu, description). The README documents these.
 def schema(nu: int, n_tel: int, n_obs_tel: int) -> dict[str, tuple[tuple[int, ...], str]]:
@@ -60,6 +62,8 @@ class Trace:
     def finalize(self) -> dict[str, np.ndarray]:
         """Arrays truncated to the samples actually recorded (copies)."""
         out = {k: v[: self.n].copy() for k, v in self.arrays.items()}
+        # derived from the logged quaternion once, not in the physics loop
+        out["euler_rpy"] = quat_to_rpy_array(out["quat_wxyz"]) if self.n else out["euler_rpy"]
         for k, names in self.names.items():
             out[k] = np.array(names, dtype=str)
         return out

@@ -1,0 +1,200 @@
+"""FTSMC: fast terminal sliding-mode cascade with a non-singular surface (seed 002 §3).
+
+Liao, Zong, Ma, *Modeling and finite-time control for quad-rotor mini UAVs*, Control Theory &
+Applications 32(10), 2015. Also the "TSMC" baseline of seed 000 (its ref. [16]).
+
+Position loop (eq. 10, ``ẍ = U_x``, ``ÿ = U_y``, ``z̈ = U_z``, b = 1, f = 0) → eq. 28 (U_F,
+φ_d, θ_d) → attitude loop (eq. 11, ``φ̈ = a1 θ̇ψ̇ + b1 τx`` …). Every channel runs the eq. 19 law
+on the non-singular fast terminal surface of eqs. 26–27 (:class:`controllers.smc.SlidingChannel`)::
+
+    s = ė + α e + β h(e),
+    u = −(1/b) [ f + (α + β h'(e)) ė − ẍ_d + k1 s + (D + k2 |s|^r) w(s) ],
+
+with w = sgn or, against chattering, sat(s/δ) (eq. 29). The paper's L (eqs. 14, 17) drops the
+q/p factor of the surface derivative and writes ė^{q/p−1}; the derivative is what is meant
+(SPEC §4.1). The model has no drag (seed 002 §2.2 neglects air drag and the rotor gyroscopic
+effect): drag, the motor lag and every other mismatch are left to the D bound, as in the
+paper. The controller therefore runs unchanged on any airframe (rotor or wrench kind): it only
+reads mass, gravity, inertia and the actuator limits.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from controllers.base import ControllerContext
+from controllers.smc import (
+    CascadeBase,
+    SlidingChannel,
+    check_positive,
+    check_range,
+    switching_function,
+    triple,
+    wrap,
+)
+from uav_mj.config import rng
+from uav_mj.errors import ConfigError
+from uav_mj.types import Diagnosis, Measurement, ReferenceSample
+
+Gain = float | tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class FTSMCGains:
+    """Gains of :class:`FTSMC` (the paper gives none; these are ours, tuned on the analytic
+    Pixhawk model of ``tests/test_smc_unit.py``: the S002 step settles within 5 cm in 1.5 s with
+    a 0.25 N·m peak torque; to be re-tuned in MuJoCo).
+
+    Each ``*_pos`` gain is one float for x, y, z or three (x, y, z); each ``*_att`` gain one
+    float or three (roll, pitch, yaw). Names follow seed 002 eqs. 13, 19, 27, 29.
+    """
+
+    # --- position channels x, y, z (s in m/s, u in m/s²)
+    #: 1/s, linear surface gain α (eq. 13)
+    alpha_pos: Gain = field(default=2.0, metadata=rng(gt=0))
+    #: m^(1−q/p)/s, terminal gain β
+    beta_pos: Gain = field(default=0.7, metadata=rng(gt=0))
+    #: surface exponent q/p, p and q positive odd with 1 < p/q < 2 (eq. 13)
+    p_pos: int = field(default=5, metadata=rng(gt=0, odd=True))
+    q_pos: int = field(default=3, metadata=rng(gt=0, odd=True))
+    #: 1/s, linear reaching gain k1 (eq. 19)
+    k1_pos: Gain = field(default=2.5, metadata=rng(gt=0))
+    #: (m/s)^(1−r)/s, power reaching gain k2
+    k2_pos: Gain = field(default=0.8, metadata=rng(gt=0))
+    #: power reaching exponent, 0 < r < 1
+    r_pos: float = field(default=0.5, metadata=rng(gt=0, lt=1))
+    #: m/s², bound D on |Δf + d| (eq. 12)
+    D_pos: Gain = field(default=0.2, metadata=rng(ge=0))
+    #: m, half-width ε of the non-singular region (eq. 27)
+    epsilon_pos: Gain = field(default=0.02, metadata=rng(gt=0))
+    #: m/s, boundary layer δ of sat(s/δ) (eq. 29)
+    delta_pos: Gain = field(default=0.3, metadata=rng(gt=0))
+    # --- attitude channels φ, θ, ψ (s in rad/s, u in N·m)
+    #: 1/s
+    alpha_att: Gain = field(default=12.0, metadata=rng(gt=0))
+    #: rad^(1−q/p)/s
+    beta_att: Gain = field(default=2.0, metadata=rng(gt=0))
+    p_att: int = field(default=5, metadata=rng(gt=0, odd=True))
+    q_att: int = field(default=3, metadata=rng(gt=0, odd=True))
+    #: 1/s
+    k1_att: Gain = field(default=12.0, metadata=rng(gt=0))
+    #: (rad/s)^(1−r)/s
+    k2_att: Gain = field(default=4.0, metadata=rng(gt=0))
+    r_att: float = field(default=0.5, metadata=rng(gt=0, lt=1))
+    #: rad/s²
+    D_att: Gain = field(default=1.0, metadata=rng(ge=0))
+    #: rad
+    epsilon_att: Gain = field(default=0.01, metadata=rng(gt=0))
+    #: rad/s
+    delta_att: Gain = field(default=1.0, metadata=rng(gt=0))
+    # --- common
+    #: "sgn" (eq. 19) or "sat" (eq. 29)
+    switching: Literal["sgn", "sat"] = "sat"
+    #: rad, limit of the commanded tilt (ours)
+    max_tilt: float = field(default=math.radians(35.0), metadata=rng(gt=0, lt=math.pi / 2))
+    #: φ̇_d, θ̇_d, φ̈_d, θ̈_d from the position loop: "zero", "rate" (filtered φ̇_d, θ̇_d, zero
+    #: acceleration) or "filtered" (both filtered); "zero" is the default: see the README
+    attitude_derivative: Literal["zero", "rate", "filtered"] = "zero"
+    #: s, time constant of the filtered derivative
+    deriv_tau: float = field(default=0.02, metadata=rng(gt=0))
+
+
+def _check_ratio(p: int, q: int, key: str) -> float:
+    """q/p from positive integers with 1 < p/q < 2 (seed 002 eq. 13)."""
+    if int(p) != p or int(q) != q or p <= 0 or q <= 0 or not 1.0 < p / q < 2.0:
+        raise ConfigError(
+            f"p, q must be positive integers with 1 < p/q < 2 (seed 002 eq. 13), got p={p!r}, "
+            f"q={q!r}",
+            key=key,
+        )
+    return q / p
+
+
+class FTSMC(CascadeBase):
+    """Seed 002 cascade FTSMC; ``compute`` returns ``[Fz, τx, τy, τz]`` (N, N·m, body axes).
+
+    Knowledge: none needed (``ctx.knowledge`` is ignored; the disturbance bounds are the gains
+    ``D_pos``, ``D_att``, as in the paper). ``diag`` is ignored.
+    """
+
+    name = "ftsmc"
+    output = "wrench"
+    Gains = FTSMCGains
+
+    def __init__(self, ctx: ControllerContext, gains: FTSMCGains | None = None):
+        gains = FTSMCGains() if gains is None else gains
+        self.ctx = ctx
+        self.gains = gains
+        self._init_cascade(
+            ctx.params,
+            ctx.dt,
+            gains.max_tilt,
+            gains.attitude_derivative,
+            gains.deriv_tau,
+            ("s_x", "s_y", "s_z", "s_roll", "s_pitch", "s_yaw"),
+        )
+        switching_function(gains.switching, 1.0)  # name check first: clear message
+        self.channels = self._group(gains, "pos") + self._group(gains, "att")
+        self.D = triple(gains.D_pos, "D_pos") + triple(gains.D_att, "D_att")
+
+    @staticmethod
+    def _group(g: FTSMCGains, grp: str) -> tuple[SlidingChannel, ...]:
+        get = lambda n: getattr(g, f"{n}_{grp}")  # noqa: E731
+        a = _check_ratio(get("p"), get("q"), f"p_{grp}, q_{grp}")
+        for n in ("alpha", "beta", "k1", "k2", "epsilon"):
+            check_positive(f"{n}_{grp}", get(n))
+        check_positive(f"D_{grp}", get("D"), allow_zero=True)
+        check_range(f"r_{grp}", get("r"), 0.0, 1.0)
+        if g.switching == "sat":
+            check_positive(f"delta_{grp}", get("delta"))
+        al, be, k1, k2, ep, de = (
+            triple(get(n), f"{n}_{grp}") for n in ("alpha", "beta", "k1", "k2", "epsilon", "delta")
+        )
+        return tuple(
+            SlidingChannel(
+                alpha=al[i], beta=be[i], power=a, eps=ep[i], k=k1[i], k_pow=k2[i],
+                r=float(get("r")), switching=g.switching, width=de[i],
+            )
+            for i in range(3)
+        )
+
+    def reset(self) -> None:
+        self._reset_cascade()
+        for c in self.channels:
+            c.s = 0.0
+
+    def compute(
+        self, t: float, meas: Measurement, ref: ReferenceSample, diag: Diagnosis | None = None
+    ) -> np.ndarray:
+        """One control step (seed 002 eqs. 19, 26–29)."""
+        x, y, z, vx, vy, vz, phi, th, psi, dphi, dth, dpsi, _, _, _ = self.state(meas)
+        xd, yd, zd = ref.pos_w.tolist()
+        vxd, vyd, vzd = ref.vel_w.tolist()
+        axd, ayd, azd = ref.acc_w.tolist()
+        cx, cy, cz, cphi, cth, cpsi = self.channels
+        Dx, Dy, Dz, Dphi, Dth, Dpsi = self.D
+        # position loop, eq. 10: ẍ = U_x (+Δf + d), b = 1, f = 0
+        Ux = cx.law(x - xd, vx - vxd, axd, 0.0, 1.0, Dx)
+        Uy = cy.law(y - yd, vy - vyd, ayd, 0.0, 1.0, Dy)
+        Uz = cz.law(z - zd, vz - vzd, azd, 0.0, 1.0, Dz)
+        # eq. 28 (with our tilt limit)
+        psi_d = float(ref.yaw)
+        UF, phi_d, th_d, _, _, _ = self.attitude_command(Ux, Uy, Uz + self.g, psi_d)
+        dphi_d, dth_d, dpsi_d, ddphi_d, ddth_d, ddpsi_d = self.attitude_reference(phi_d, th_d, ref)
+        # attitude loop, eq. 11: φ̈ = a1 θ̇ψ̇ + τx/Ixx (+Δf + d)
+        tx = cphi.law(phi - phi_d, dphi - dphi_d, ddphi_d, self.a1 * dth * dpsi, 1.0 / self.Ixx,
+                      Dphi)
+        ty = cth.law(th - th_d, dth - dth_d, ddth_d, self.a2 * dphi * dpsi, 1.0 / self.Iyy, Dth)
+        tz = cpsi.law(wrap(psi - psi_d), dpsi - dpsi_d, ddpsi_d, self.a3 * dphi * dth,
+                      1.0 / self.Izz, Dpsi)
+        tel = self.telemetry
+        tel[0], tel[1], tel[2] = cx.s, cy.s, cz.s
+        tel[3], tel[4], tel[5] = cphi.s, cth.s, cpsi.s
+        rpy = self.desired_rpy
+        rpy[0], rpy[1], rpy[2] = phi_d, th_d, psi_d
+        return self.clip_wrench(UF, tx, ty, tz)
+

@@ -1,0 +1,774 @@
+"""Unit tests of the sliding-mode controllers on analytic plants (no MuJoCo simulation).
+
+Double integrators and a single-axis attitude model check the per-channel laws against the
+papers' Lyapunov and finite-time claims; a full 6-DoF rigid body (SPEC §1 equations, thrust and
+body torques as inputs, rotor/channel saturation and first-order motor lag) checks that every
+controller flies both airframes.
+"""
+
+from __future__ import annotations
+
+import math
+import timeit
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from controllers.base import ControllerContext
+from controllers.ftsmc import FTSMC, FTSMCGains
+from controllers.nftsmc import NFTSMC, NFTSMCGains
+from controllers.rbf_smc import RBFSMC, RBFSMCGains
+from controllers.rgftsmc import RGFTSMC, RGFTSMCGains
+from controllers.smc import (
+    NonsingularTerminalChannel,
+    SlidingChannel,
+    exponential_reaching_time,
+    ftsmc_reaching_time,
+    gftsm_settling_time,
+    nonsingular_gains,
+    nonsingular_power,
+    sat,
+    sgn,
+    signed_pow,
+    switching_function,
+    theta,
+    thrust_and_attitude,
+)
+from uav_mj.errors import ConfigError
+from uav_mj.params import NominalParams
+from uav_mj.rotations import quat_to_rpy
+from uav_mj.types import Diagnosis, FaultBounds, Measurement, ReferenceSample
+
+pytestmark = pytest.mark.unit
+
+G = 9.81
+
+
+# ------------------------------------------------------------------------------------ helpers
+
+
+def _ro(a) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+def make_params(airframe: str) -> NominalParams:
+    """NominalParams built with the dataclass constructor (no MuJoCo model).
+
+    ``"pixhawk"``: seed 002 / SPEC §2.1 (0.625 kg, plus mixer, 0–5 N rotors, 0.03 s motor lag
+    and the drag numbers of ``models/pixhawk_quad``). ``"wrench"``: seed 000 Table 1 / SPEC §2.3
+    (2 kg, four channel actuators with the 2 ms lag, 0–100 N and ±100 N·m of
+    ``models/wrench_quad``). Seed 000 gives no limits; its Table 2 attitude gains (k = 60,
+    δ = 15 on I = 1.25 kg·m²) need about 100 N·m per axis for the 1 m step (with ±30 N·m they
+    tumble).
+    """
+    if airframe == "pixhawk":
+        L, c = 0.1275, 2.091e-8 / 2.103e-6
+        B4 = [[1, 1, 1, 1], [0, L, 0, -L], [-L, 0, L, 0], [c, -c, c, -c]]
+        pos = [[L, 0, 0], [0, L, 0], [-L, 0, 0], [0, -L, 0]]
+        return NominalParams(
+            airframe="pixhawk_quad", kind="rotor", mass=0.625, gravity=G,
+            inertia=_ro(np.diag([2.3e-3, 2.4e-3, 2.6e-3])),
+            actuator_names=("rotor1", "rotor2", "rotor3", "rotor4"),
+            B6=_ro(np.vstack([np.zeros((2, 4)), B4])), B4=_ro(B4),
+            ctrl_min=_ro(np.zeros(4)), ctrl_max=_ro(np.full(4, 5.0)),
+            motor_tau=_ro(np.full(4, 0.03)), rotor_pos_b=_ro(pos),
+            rotor_axis_b=_ro(np.tile([0.0, 0.0, 1.0], (4, 1))),
+            torque_ratio=_ro([c, -c, c, -c]), drag_linear=_ro(np.zeros(3)),
+            drag_quadratic=_ro([0.00735, 0.00735, 0.01225]), drag_angular=_ro(np.full(3, 2e-4)),
+            hover_ctrl=_ro(np.full(4, 0.625 * G / 4)), dt_physics=0.001,
+        )
+    if airframe == "wrench":
+        return NominalParams(
+            airframe="wrench_quad", kind="wrench", mass=2.0, gravity=G,
+            inertia=_ro(np.diag([1.25, 1.25, 2.5])),
+            actuator_names=("thrust", "torque_x", "torque_y", "torque_z"),
+            B6=_ro(np.vstack([np.zeros((2, 4)), np.eye(4)])), B4=_ro(np.eye(4)),
+            ctrl_min=_ro([0.0, -100.0, -100.0, -100.0]),
+            ctrl_max=_ro([100.0, 100.0, 100.0, 100.0]),
+            motor_tau=_ro(np.full(4, 0.002)), rotor_pos_b=_ro(np.zeros((4, 3))),
+            rotor_axis_b=_ro(np.zeros((4, 3))), torque_ratio=_ro(np.zeros(4)),
+            # seed 000 Table 1: K1,2,3 = 0.010 N·s/m; K4,5 l = 0.012·0.2, K6 = 0.012
+            drag_linear=_ro(np.full(3, 0.01)), drag_quadratic=_ro(np.zeros(3)),
+            drag_angular=_ro([0.0024, 0.0024, 0.012]),
+            hover_ctrl=_ro([2.0 * G, 0.0, 0.0, 0.0]), dt_physics=0.001,
+        )
+    raise ValueError(airframe)
+
+
+class RigidBody:
+    """6-DoF rigid body (SPEC §1): ``m v̇ = R [0,0,Fz] − m g e_z + drag + d_F``,
+    ``I ω̇ = τ − ω × I ω − K_ω ω + d_τ``, quaternion kinematics; RK4 with the input held.
+
+    The commanded wrench goes through the actuators as the simulation would: ``u = B4⁻¹ w``,
+    clipped to the control range, first-order lag ``motor_tau``, then ``w_act = B4 u``. Drag is
+    applied in body axes as ``models/pixhawk_quad`` says (linear + quadratic). ``disturbance(t)``
+    returns (force_w (3,), torque_b (3,)); ``fault(t)`` returns (gain (nu,), bias (nu,)) applied
+    to the actuator outputs as seed 000 eq. 1 (``u (1 − ρ) + f``). Written with floats: a numpy
+    RK4 costs ~180 µs/step.
+    """
+
+    def __init__(self, params: NominalParams, dt: float = 1e-3, disturbance=None, fault=None):
+        self.P = params
+        self.dt = dt
+        self.m = params.mass
+        self.I = tuple(np.diag(params.inertia).tolist())
+        self.B4 = np.array(params.B4)
+        self.B4inv = np.linalg.pinv(self.B4)
+        tau = np.array(params.motor_tau)
+        self.lag = np.where(tau > 0, np.exp(-dt / np.maximum(tau, 1e-12)), 0.0)
+        self.kl = tuple(params.drag_linear.tolist())
+        self.kq = tuple(params.drag_quadratic.tolist())
+        self.kw = tuple(params.drag_angular.tolist())
+        self.dist = disturbance
+        self.fault = fault
+        # state: x y z vx vy vz qw qx qy qz wx wy wz
+        self.x = [0.0] * 13
+        self.x[6] = 1.0
+        self.u_act = np.array(params.hover_ctrl, dtype=float)
+        self.t = 0.0
+        self.applied = np.zeros(4)
+
+    @property
+    def pos(self) -> np.ndarray:
+        return np.array(self.x[0:3])
+
+    def _f(self, x, wr, dF, dT):
+        _, _, _, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = x
+        r00 = 1 - 2 * (qy * qy + qz * qz)
+        r01 = 2 * (qx * qy - qw * qz)
+        r02 = 2 * (qx * qz + qw * qy)
+        r10 = 2 * (qx * qy + qw * qz)
+        r11 = 1 - 2 * (qx * qx + qz * qz)
+        r12 = 2 * (qy * qz - qw * qx)
+        r20 = 2 * (qx * qz - qw * qy)
+        r21 = 2 * (qy * qz + qw * qx)
+        r22 = 1 - 2 * (qx * qx + qy * qy)
+        ub = r00 * vx + r10 * vy + r20 * vz
+        vb = r01 * vx + r11 * vy + r21 * vz
+        wb = r02 * vx + r12 * vy + r22 * vz
+        kl, kq = self.kl, self.kq
+        fx = -kl[0] * ub - kq[0] * abs(ub) * ub
+        fy = -kl[1] * vb - kq[1] * abs(vb) * vb
+        fz = -kl[2] * wb - kq[2] * abs(wb) * wb + wr[0]
+        m = self.m
+        ax = (r00 * fx + r01 * fy + r02 * fz + dF[0]) / m
+        ay = (r10 * fx + r11 * fy + r12 * fz + dF[1]) / m
+        az = (r20 * fx + r21 * fy + r22 * fz + dF[2]) / m - self.P.gravity
+        Ix, Iy, Iz = self.I
+        kw = self.kw
+        dwx = (wr[1] - (Iz - Iy) * wy * wz - kw[0] * wx + dT[0]) / Ix
+        dwy = (wr[2] - (Ix - Iz) * wz * wx - kw[1] * wy + dT[1]) / Iy
+        dwz = (wr[3] - (Iy - Ix) * wx * wy - kw[2] * wz + dT[2]) / Iz
+        dqw = 0.5 * (-qx * wx - qy * wy - qz * wz)
+        dqx = 0.5 * (qw * wx + qy * wz - qz * wy)
+        dqy = 0.5 * (qw * wy - qx * wz + qz * wx)
+        dqz = 0.5 * (qw * wz + qx * wy - qy * wx)
+        return (vx, vy, vz, ax, ay, az, dqw, dqx, dqy, dqz, dwx, dwy, dwz)
+
+    def step(self, wrench_cmd: np.ndarray) -> None:
+        dt = self.dt
+        u = np.clip(self.B4inv @ wrench_cmd, self.P.ctrl_min, self.P.ctrl_max)
+        self.u_act = self.lag * self.u_act + (1.0 - self.lag) * u
+        u_out = self.u_act
+        if self.fault is not None:
+            gain, bias = self.fault(self.t)
+            u_out = u_out * gain + bias
+        self.applied = self.B4 @ u_out
+        wr = self.applied.tolist()
+        dF, dT = ((0.0,) * 3, (0.0,) * 3) if self.dist is None else self.dist(self.t)
+        x = self.x
+        k1 = self._f(x, wr, dF, dT)
+        k2 = self._f([a + 0.5 * dt * b for a, b in zip(x, k1, strict=True)], wr, dF, dT)
+        k3 = self._f([a + 0.5 * dt * b for a, b in zip(x, k2, strict=True)], wr, dF, dT)
+        k4 = self._f([a + dt * b for a, b in zip(x, k3, strict=True)], wr, dF, dT)
+        x = [a + dt / 6 * (b + 2 * c + 2 * d + e)
+             for a, b, c, d, e in zip(x, k1, k2, k3, k4, strict=True)]
+        n = math.sqrt(x[6] ** 2 + x[7] ** 2 + x[8] ** 2 + x[9] ** 2)
+        x[6:10] = [v / n for v in x[6:10]]
+        self.x = x
+        self.t += dt
+
+    def measure(self, meas: Measurement) -> Measurement:
+        x = self.x
+        meas.t = self.t
+        meas.pos_w[:] = x[0:3]
+        meas.vel_w[:] = x[3:6]
+        meas.quat_wxyz[:] = x[6:10]
+        meas.euler_rpy[:] = quat_to_rpy(meas.quat_wxyz)
+        meas.omega_b[:] = x[10:13]
+        return meas
+
+
+def step_reference(t: float, ref: ReferenceSample) -> ReferenceSample:
+    """SPEC §6 S002-step: x = y = z = 1 m, ψ_d = 0.3 rad from t = 0."""
+    ref.pos_w[:] = (1.0, 1.0, 1.0)
+    ref.yaw = 0.3
+    return ref
+
+
+def fly(ctrl, params: NominalParams, T: float, dt: float = 1e-3, reference=step_reference,
+        disturbance=None, fault=None):
+    """Closed loop at 1 kHz (control = physics step). Returns a dict of logged arrays."""
+    body = RigidBody(params, dt, disturbance, fault)
+    meas, ref = Measurement(), ReferenceSample()
+    n = round(T / dt)
+    log = {k: np.zeros((n, 3)) for k in ("pos", "rpy", "rpy_d")}
+    log["wrench"] = np.zeros((n, 4))
+    log["applied"] = np.zeros((n, 4))
+    log["tel"] = np.zeros((n, len(ctrl.telemetry_names)))
+    ctrl.reset()
+    for i in range(n):
+        t = i * dt
+        body.measure(meas)
+        reference(t, ref)
+        w = ctrl.compute(t, meas, ref, None)
+        body.step(w)
+        log["pos"][i] = body.x[0:3]
+        log["rpy"][i] = meas.euler_rpy
+        log["rpy_d"][i] = ctrl.desired_rpy
+        log["wrench"][i] = w
+        log["applied"][i] = body.applied
+        log["tel"][i] = ctrl.telemetry
+    log["t"] = np.arange(n) * dt
+    return log
+
+
+def ctx_for(params: NominalParams, **kw) -> ControllerContext:
+    return ControllerContext(params=params, dt=1e-3, **kw)
+
+
+#: RGFTSMC gains for the Pixhawk quad. Table 2's attitude gains (δ = 15, σ = 13, k = 60) were
+#: set for I = 1.25 kg·m² without actuator limits; on the 2.4e-3 kg·m² quad with 0.6375 N·m and
+#: a 0.03 s motor lag they saturate and tumble. Position gains stay at Table 2.
+RG_PIXHAWK = RGFTSMCGains(delta_att=8.0, sigma_att=6.0, k_att=15.0)
+
+
+def rk4(f, x, t, h):
+    k1 = f(t, x)
+    k2 = f(t + h / 2, [a + h / 2 * b for a, b in zip(x, k1, strict=True)])
+    k3 = f(t + h / 2, [a + h / 2 * b for a, b in zip(x, k2, strict=True)])
+    k4 = f(t + h, [a + h * b for a, b in zip(x, k3, strict=True)])
+    return [a + h / 6 * (b + 2 * c + 2 * d + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4,
+                                                                       strict=True)]
+
+
+# ---------------------------------------------------------------------------- tests
+# --- switching functions
+
+
+def test_theta_is_odd_bounded_continuous_and_tends_to_sgn():
+    s = np.linspace(-3.0, 3.0, 60001)
+    for tau in (0.015, 0.2, 1.0):
+        v = np.array([theta(x, tau) for x in s])
+        assert all(theta(-x, tau) == -theta(x, tau) for x in s)  # odd, exactly
+        assert np.all(np.abs(v) < 1.0)
+        # continuous: Lipschitz with constant 1/τ, so neighbouring samples differ by ≤ ds/τ
+        assert np.abs(np.diff(v)).max() <= (s[1] - s[0]) / tau * (1 + 1e-9)
+        assert np.all(np.sign(v) == np.sign(s))
+    for x in (-0.5, -1e-3, 1e-3, 0.5):
+        errs = [abs(theta(x, tau) - sgn(x)) for tau in (1e-2, 1e-4, 1e-6, 1e-9)]
+        assert errs == sorted(errs, reverse=True) and errs[-1] < 1e-5
+    assert theta(0.0, 0.015) == 0.0
+
+
+def test_sat_and_switching_by_name():
+    assert sat(0.05, 0.1) == pytest.approx(0.5)
+    assert sat(-3.0, 0.1) == -1.0 and sat(3.0, 0.1) == 1.0
+    assert switching_function("sgn")(-2.0) == -1.0
+    assert switching_function("sat", 0.2)(0.1) == pytest.approx(0.5)
+    assert switching_function("theta", 0.015)(0.015) == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("name", ["tanh", "Theta", ""])
+def test_bad_switching_name_raises_config_error(name):
+    with pytest.raises(ConfigError, match=repr(name)):
+        switching_function(name, 0.1)
+    P = make_params("pixhawk")
+    with pytest.raises(ConfigError, match=repr(name)):
+        FTSMC(ctx_for(P), FTSMCGains(switching=name))
+    with pytest.raises(ConfigError, match=repr(name)):
+        RGFTSMC(ctx_for(P), RGFTSMCGains(switching=name))
+    with pytest.raises(ConfigError, match=repr(name)):
+        NFTSMC(ctx_for(P), NFTSMCGains(switching=name))
+
+
+def test_switching_width_must_be_positive():
+    with pytest.raises(ConfigError, match="width > 0"):
+        switching_function("sat", 0.0)
+    with pytest.raises(ConfigError, match="width > 0"):
+        RGFTSMC(ctx_for(make_params("wrench")), RGFTSMCGains(tau=-1.0))
+
+
+def test_bad_gains_raise_config_error():
+    P = make_params("pixhawk")
+    with pytest.raises(ConfigError, match="p/q"):
+        FTSMC(ctx_for(P), FTSMCGains(p_att=3, q_att=3))
+    with pytest.raises(ConfigError, match="0 < n < m"):
+        RGFTSMC(ctx_for(P), RGFTSMCGains(m_pos=13, n_pos=15))
+    with pytest.raises(ConfigError, match="gamma2"):
+        NFTSMC(ctx_for(P), NFTSMCGains(gamma1_pos=1.4, gamma2_pos=1.5))
+    with pytest.raises(ConfigError, match="k1_att"):
+        FTSMC(ctx_for(P), FTSMCGains(k1_att=(1.0, -1.0, 1.0)))
+    with pytest.raises(ConfigError, match="3 numbers"):
+        RBFSMC(ctx_for(P), RBFSMCGains(c_pos=(1.0, 2.0)))
+    with pytest.raises(ConfigError, match="oracle"):
+        RGFTSMC(ctx_for(P, knowledge="oracle"))
+
+
+# --- non-singular switch h(e), seed 002 eqs. 26–27
+
+
+@pytest.mark.parametrize("a, eps", [(3 / 5, 0.05), (5 / 7, 0.01), (13 / 15, 1e-3)])
+def test_h_is_continuous_and_c1_at_eps(a, eps):
+    k3, k4 = nonsingular_gains(a, eps)
+
+    def h(e):
+        return nonsingular_power(e, a, eps, k3, k4)
+
+    dx = eps * 1e-7
+    for edge in (eps, -eps):
+        left, right = h(edge - dx), h(edge + dx)
+        assert left[0] == pytest.approx(right[0], rel=1e-5)  # value
+        assert left[1] == pytest.approx(right[1], rel=1e-5)  # analytic slope
+        # finite-difference slopes on each side (steps inside one branch each)
+        fd = eps * 1e-4
+        inner = edge - math.copysign(fd, edge)
+        outer = edge + math.copysign(fd, edge)
+        slope_in = (h(edge)[0] - h(inner)[0]) / (edge - inner)
+        slope_out = (h(outer)[0] - h(edge)[0]) / (outer - edge)
+        assert slope_in == pytest.approx(slope_out, rel=1e-3)
+        assert slope_in == pytest.approx(a * eps ** (a - 1), rel=1e-3)
+    # the slope h' returned matches the derivative of h everywhere, and is bounded at 0
+    for e in np.linspace(-3 * eps, 3 * eps, 61):
+        fd = (h(e + 1e-9)[0] - h(e - 1e-9)[0]) / 2e-9
+        assert h(e)[1] == pytest.approx(fd, rel=1e-4, abs=1e-6)
+        assert abs(h(e)[1]) <= k3 * (1 + 1e-12)  # bounded: max slope k3 = h'(0)
+    assert h(0.0) == (0.0, k3)
+    # outside the region it is the pure power
+    assert h(2 * eps)[0] == pytest.approx(signed_pow(2 * eps, a))
+    assert h(-2 * eps)[0] == pytest.approx(-((2 * eps) ** a))
+
+
+# --- no singularity at e = 0, ė = 0
+
+
+def _channels():
+    yield "ftsmc", SlidingChannel(alpha=1.5, beta=0.5, power=3 / 5, eps=0.05, k=2.0, k_pow=1.0,
+                                  r=0.5, switching="sat", width=0.1)
+    yield "rgftsmc", SlidingChannel(alpha=15, beta=13, power=13 / 15, eps=1e-3, k=60, eta=0.1,
+                                    switching="theta", width=0.015)
+    yield "nftsmc", NonsingularTerminalChannel(alpha=2.0, beta=10.0, gamma1=2.0, gamma2=1.5,
+                                               k=40.0, eta=1.0, k_pow=10.0, switching="sat",
+                                               width=0.02)
+    yield "linear", SlidingChannel(alpha=1.5, k=2.0, eta=0.3, switching="sat", width=0.2)
+
+
+@pytest.mark.parametrize("name, ch", list(_channels()))
+def test_laws_finite_at_zero_error_and_rate(name, ch):
+    tiny = 5e-324  # smallest subnormal: |e|^{negative} would overflow here
+    for e, de in [(0.0, 0.0), (-0.0, 0.0), (tiny, 0.0), (0.0, tiny), (-tiny, -tiny), (0.0, 1.0),
+                  (1.0, 0.0), (1e-12, -1e-12)]:
+        u = ch.law(e, de, 0.0, 0.0, 1.0, 0.5, 0.3, 0.2)
+        assert math.isfinite(u) and math.isfinite(ch.s) and math.isfinite(ch.dterm), (e, de)
+    ch.law(0.0, 0.0, 0.0, 0.0, 1.0)
+    assert ch.s == 0.0 and ch.dterm == 0.0
+
+
+@pytest.mark.parametrize("cls", [FTSMC, RGFTSMC, NFTSMC, RBFSMC])
+@pytest.mark.parametrize("airframe", ["pixhawk", "wrench"])
+def test_at_reference_outputs_hover(cls, airframe):
+    """Exactly at the reference (e = ė = 0 on every channel): hover thrust, zero torque."""
+    P = make_params(airframe)
+    c = cls(ctx_for(P))
+    meas, ref = Measurement(), ReferenceSample()
+    for _ in range(3):
+        w = c.compute(0.0, meas, ref, None)
+    assert np.all(np.isfinite(w)) and np.all(np.isfinite(c.telemetry))
+    assert w[0] == pytest.approx(P.mass * P.gravity, rel=1e-9)
+    assert np.allclose(w[1:], 0.0, atol=1e-12)
+
+
+# --- seed 002 FTSMC on a double integrator
+
+
+def test_ftsmc_channel_lyapunov_decrease_and_eq25_reaching_time():
+    """ẍ = u + d, d = 0.5 sin(3t), x_d = sin t; the eq. 19 law with D = 0.6 ≥ |d| and sat(s/δ).
+
+    The control is held over 1 ms (1 kHz) while the plant is integrated with RK4 in ten 0.1 ms
+    sub-steps; V̇ = s ṡ is evaluated at every sub-step with the held u. Outside the layer the
+    law guarantees ṡ sgn s ≤ −(k1 δ + k2 δ^r + D − |d|) ≈ −0.42 at the sample instants; the
+    hold changes ṡ within 1 ms by at most ~1e-2 here (|d/dt (d − ẍ_d + (α + βh')ė)| ≲ 10/s), so
+    no slack is needed: we assert V̇ < 0 strictly at every sub-step with |s| > δ.
+    """
+    alpha, beta, a, eps, k1, k2, r, D, delta = 1.5, 0.5, 3 / 5, 0.05, 2.0, 1.0, 0.5, 0.6, 0.05
+    ch = SlidingChannel(alpha=alpha, beta=beta, power=a, eps=eps, k=k1, k_pow=k2, r=r,
+                        switching="sat", width=delta)
+    k3, k4 = nonsingular_gains(a, eps)
+
+    def dist(t):
+        return 0.5 * math.sin(3 * t)
+
+    x, v, t = 3.0, 0.0, 0.0
+    hp = 1e-4  # plant sub-step; the control is held for 10 of them (1 kHz)
+    s0 = ch.surface(x - math.sin(0.0), v - math.cos(0.0))
+    t_bound = ftsmc_reaching_time(s0, k1, k2, r)
+    t_reach = None
+    vdots = []
+    while t < 6.0 - 1e-12:
+        u = ch.law(x - math.sin(t), v - math.cos(t), -math.sin(t), 0.0, 1.0, D)
+        for _ in range(10):
+            x, v = rk4(lambda tt, s, u=u: [s[1], u + dist(tt)], [x, v], t, hp)
+            t += hp
+            e, de = x - math.sin(t), v - math.cos(t)
+            h, dh = nonsingular_power(e, a, eps, k3, k4)
+            s = de + alpha * e + beta * h
+            sdot = (u + dist(t) + math.sin(t)) + (alpha + beta * dh) * de
+            if abs(s) > delta:
+                vdots.append(s * sdot)
+            elif t_reach is None:
+                t_reach = t
+    assert abs(s0) > 1.0 and len(vdots) > 100
+    assert max(vdots) < 0.0
+    assert t_reach is not None and t_reach <= t_bound, (t_reach, t_bound)
+    assert abs(x - math.sin(t)) < 0.02  # inside the layer the error stays small
+
+
+def test_nftsm_channel_converges_on_double_integrator():
+    """The NFTSM law with D ≥ |d| brings e to a small band and stays finite through ė = 0."""
+    ch = NonsingularTerminalChannel(alpha=2.0, beta=1.5, gamma1=2.0, gamma2=1.5, k=2.0,
+                                    eta=0.1, k_pow=1.0, switching="sat", width=0.02)
+    x, v, t, h = 1.0, 0.0, 0.0, 1e-3
+    crossings, last = 0, v
+    for _ in range(8000):
+        u = ch.law(x, v, 0.0, 0.0, 1.0, 0.5)
+        assert math.isfinite(u)
+        x, v = rk4(lambda tt, s, u=u: [s[1], u + 0.5 * math.sin(2 * tt)], [x, v], t, h)
+        t += h
+        crossings += (v > 0) != (last > 0)
+        last = v
+    assert crossings >= 1  # it passed through ė = 0 on the way
+    assert abs(x) < 0.02 and abs(ch.s) < 0.05
+
+
+def test_finite_time_bounds_against_integration():
+    # eq. 14 is exact for the equality Ẇ = −δW − σW^{n/m}
+    d, sg, m, n, W = 15.0, 13.0, 15, 13, 0.5
+    t_s = gftsm_settling_time(W, d, sg, m, n)
+    t, h = 0.0, 1e-6
+    while W > 0.0:
+        W -= h * (d * W + sg * W ** (n / m))
+        t += h
+    assert t == pytest.approx(t_s, rel=1e-3)
+    # the reaching time of ṡ = −ks − η sgn s is exact
+    s, t, k, eta = 2.0, 0.0, 5.0, 0.1
+    t_r = exponential_reaching_time(s, k, eta)
+    while s > 0.0:
+        s -= 1e-6 * (k * s + eta)
+        t += 1e-6
+    assert t == pytest.approx(t_r, rel=1e-3)
+    # eq. 25 bounds the reaching time of ṡ = −k1 s − k2 |s|^r sgn s (conservatively)
+    s, t, k1, k2, r = 2.0, 0.0, 2.0, 1.0, 0.5
+    t_25 = ftsmc_reaching_time(s, k1, k2, r)
+    while s > 0.0:
+        s -= 1e-6 * (k1 * s + k2 * s**r)
+        t += 1e-6
+    assert t < t_25
+
+
+# --- seed 000 attitude law, single axis
+
+
+def _single_axis(rho_law, F_law, D_law, T=1.5):
+    """θ̈ = f_θ + g_θ (1 − ρ) u + g_θ α f + d with ρ = 0.36, f = 2 N·m (α = 1),
+    d = 2 sin(0.5πt) rad/s², g_θ = 1/1.25, f_θ = −0.5 θ̇ + 0.3 sin t (known), θ_d = 0.2 sin t,
+    θ(0) = 0.5; seed 000 eq. 12 with Table 2 gains and sgn, control and RK4 at 10 kHz."""
+    ch = SlidingChannel(alpha=15.0, beta=13.0, power=13 / 15, eps=1e-3, k=60.0, eta=0.1,
+                        switching="sgn")
+    g_th, rho, bias = 1 / 1.25, 0.36, 2.0
+
+    def dist(t):
+        return 2.0 * math.sin(0.5 * math.pi * t)
+
+    x, v, t, h = 0.5, 0.0, 0.0, 1e-4
+    log = []
+    s0 = None
+    while t < T:
+        e, de = x - 0.2 * math.sin(t), v - 0.2 * math.cos(t)
+        f_th = -0.5 * v + 0.3 * math.sin(t)
+        u = ch.law(e, de, -0.2 * math.sin(t), f_th, g_th, D_law, rho_law, F_law)
+        s0 = ch.s if s0 is None else s0
+        log.append((t, e, ch.s))
+
+        def rhs(tt, st, u=u):
+            return [st[1], -0.5 * st[1] + 0.3 * math.sin(tt) + g_th * ((1 - rho) * u + bias)
+                    + dist(tt)]
+
+        x, v = rk4(rhs, [x, v], t, h)
+        t += h
+    return np.array(log), s0
+
+
+def test_rgftsmc_attitude_law_converges_within_lemma1_bound():
+    """Known ρ and bias (as seed 000 assumes): |e| ≤ tol = ε = 1e-3 rad within the bound.
+
+    Reaching: with D ≥ |d| and F ≥ |f| the closed loop gives d|s|/dt ≤ −k|s| − η, so s = 0
+    within t_r = (1/k) ln(1 + k|s0|/η). In discrete time with sgn, s then chatters in a band
+    |s| ≤ b: one 0.1 ms step moves s by at most h (k|s| + η + D + |d| + g_θ(F + |f|)) ≈ 7.3e-4,
+    and we take b = 2e-3. On |e| ≥ ε the surface is the pure power, so
+    Ẇ ≤ −δW − σ'W^{n/m} with W = |e| and σ' = σ − b/ε^{n/m}, and Lemma 1 (eq. 14) bounds the
+    time from the reaching instant to |e| = ε. We assert both bounds and that |e| stays
+    below 2ε afterwards.
+    """
+    log, s0 = _single_axis(rho_law=0.36, F_law=2.0, D_law=2.0)
+    t, e, s = log.T
+    band, eps = 2e-3, 1e-3
+    t_r = exponential_reaching_time(s0, 60.0, 0.1)
+    i_r = int(np.argmax(np.abs(s) <= band))
+    assert abs(s[i_r]) <= band and t[i_r] <= t_r, (t[i_r], t_r)
+    assert np.abs(s[i_r:]).max() <= band  # stays in the band
+    sigma_eff = 13.0 - band / eps ** (13 / 15)
+    assert sigma_eff > 0
+    t_s = gftsm_settling_time(abs(e[i_r]), 15.0, sigma_eff, 15, 13)
+    i_e = int(np.argmax(np.abs(e) <= eps))
+    assert abs(e[i_e]) <= eps and t[i_e] <= t[i_r] + t_s, (t[i_e], t[i_r], t_s)
+    assert np.abs(e[i_e:]).max() <= 2 * eps
+
+
+def test_rgftsmc_attitude_law_needs_the_compensation():
+    """Without 1/(1 − ρ), F and D (only η = 0.1 left) s leaves the band and |e| exceeds ε
+    (the compensated law of the previous test keeps |e| < 1e-5 on the same plant)."""
+    log, _ = _single_axis(rho_law=0.0, F_law=0.0, D_law=0.0, T=3.0)
+    t, e, s = log.T
+    assert np.abs(s[t > 0.75]).max() > 0.05
+    assert np.abs(e[t > 0.75]).max() > 1e-3
+
+
+# --- position-to-attitude conversion
+
+
+def test_thrust_and_attitude_inverts_eq4_and_limits_tilt():
+    m, g = 0.625, G
+    for phi, th, psi, T in [(0.1, -0.2, 0.3, 7.0), (-0.3, 0.25, -2.0, 5.0), (0.0, 0.0, 1.0, 6.1)]:
+        cf, sf, ct, st, cp, sp = (math.cos(phi), math.sin(phi), math.cos(th), math.sin(th),
+                                  math.cos(psi), math.sin(psi))
+        ax = (cf * st * cp + sf * sp) * T / m  # seed 002 eq. 4
+        ay = (cf * st * sp - sf * cp) * T / m
+        az = cf * ct * T / m
+        UF, phi_d, th_d, *_ = thrust_and_attitude(ax, ay, az, psi, m, math.tan(1.2), 0.1 * g)
+        assert (UF, phi_d, th_d) == pytest.approx((T, phi, th), abs=1e-12)
+        # seed 000 eqs. 37–39 (eq. 37 and eq. 38 corrected) give the same numbers
+        th_000 = math.atan((cp * ax + sp * ay) / az)
+        phi_000 = math.atan(math.cos(th_000) * (sp * ax - cp * ay) / az)
+        u1_000 = m * az / (math.cos(phi_000) * math.cos(th_000))
+        assert (u1_000, phi_000, th_000) == pytest.approx((T, phi, th), abs=1e-12)
+    # a demand beyond the tilt limit is scaled down in direction, keeping az
+    tilt = math.radians(35)
+    UF, phi_d, th_d, ax, ay, az = thrust_and_attitude(30.0, -40.0, 9.81, 0.0, m, math.tan(tilt),
+                                                      0.98)
+    assert math.hypot(ax, ay) / az == pytest.approx(math.tan(tilt))
+    assert ax / ay == pytest.approx(30.0 / -40.0) and az == 9.81
+    assert max(abs(phi_d), abs(th_d)) <= tilt + 1e-12
+    # and it never asks for a downward thrust
+    UF, *_, az = thrust_and_attitude(0.0, 0.0, -5.0, 0.0, m, 1.0, 0.98)
+    assert az == 0.98
+    assert pytest.approx(m * 0.98) == UF
+
+
+# --- closed loop on the analytic rigid body
+
+
+FLIGHTS = [
+    ("ftsmc", lambda P: FTSMC(ctx_for(P))),
+    ("rgftsmc-theta", lambda P: RGFTSMC(
+        ctx_for(P), RG_PIXHAWK if P.kind == "rotor" else RGFTSMCGains())),
+    ("rgftsmc-sat", lambda P: RGFTSMC(
+        ctx_for(P), replace(RG_PIXHAWK if P.kind == "rotor" else RGFTSMCGains(),
+                            switching="sat"))),
+    ("nftsmc", lambda P: NFTSMC(ctx_for(P))),
+    ("rbf_smc", lambda P: RBFSMC(ctx_for(P))),
+]
+
+
+@pytest.mark.parametrize("airframe", ["pixhawk", "wrench"])
+@pytest.mark.parametrize("name, make", FLIGHTS, ids=[f[0] for f in FLIGHTS])
+def test_flies_1m_step(name, make, airframe):
+    """SPEC §6 S002-step (x = y = z = 1 m, ψ_d = 0.3 rad) for 3.5 s at 1 kHz.
+
+    Bounds: within 5 cm and 0.02 rad of the target at the end, overshoot < 5 cm, tilt < 40°
+    (35° command limit + attitude overshoot), outputs within the actuator limits.
+    """
+    P = make_params(airframe)
+    ctrl = make(P)
+    log = fly(ctrl, P, 3.5)
+    pos, w = log["pos"], log["wrench"]
+    assert np.all(np.isfinite(pos)) and np.all(np.isfinite(w)) and np.all(np.isfinite(log["tel"]))
+    assert np.abs(pos[-1] - 1.0).max() < 0.05, pos[-1]
+    assert (pos - 1.0).max() < 0.05
+    assert abs(log["rpy"][-1, 2] - 0.3) < 0.02
+    assert np.degrees(np.abs(log["rpy"][:, :2]).max()) < 40.0
+    assert np.abs(log["rpy_d"][:, :2]).max() <= math.radians(35.0) + 1e-9
+    assert w[:, 0].min() >= 0.0 and w[:, 0].max() <= (P.ctrl_max * P.B4[0]).sum() + 1e-9
+    if airframe == "pixhawk":
+        assert np.abs(w[:, 1:3]).max() <= 0.6375 + 1e-9
+    if name == "ftsmc" and airframe == "pixhawk":
+        # seed 002 §4: peak actuator torque ≈ 0.3 N·m, well below the 0.6375 N·m limit
+        assert 0.15 < np.abs(w[:, 1:3]).max() < 0.45
+
+
+def _s000_faults(t: float, t0: float = 0.5):
+    """Seed 000 §4 faults (SPEC §6 S000-fault), switched on at t0 on the wrench channels."""
+    if t < t0:
+        return np.ones(4), np.zeros(4), np.zeros(4)
+    gain = np.array([0.52, 0.64, 0.64, 0.64])
+    bias = np.array([4.0, 0.1 * math.sin(0.1 * math.pi * t), 2.0, 3 * math.sin(0.3 * math.pi * t)])
+    return gain, bias, np.array([5.0, 0.5, 2 * math.sin(0.5 * math.pi * t), 1.5])
+
+
+def _fly_faulted(ctrl, P, diag=None, T=3.0):
+    """Hover at the origin (ψ = π/3) under the seed 000 faults; ``diag(t)`` → Diagnosis."""
+    I = np.diag(P.inertia)
+
+    def fault(t):
+        gain, bias, _ = _s000_faults(t)
+        return gain, bias
+
+    def dist(t):
+        d = _s000_faults(t)[2]
+        return (0.0, 0.0, P.mass * d[0]), tuple((I * d[1:]).tolist())
+
+    def hold(t, ref):
+        ref.pos_w[:] = 0.0
+        ref.yaw = math.pi / 3
+        return ref
+
+    body = RigidBody(P, 1e-3, dist, fault)
+    body.x[6:10] = [math.cos(math.pi / 6), 0.0, 0.0, math.sin(math.pi / 6)]  # start at ψ = π/3
+    meas, ref = Measurement(), ReferenceSample()
+    err = []
+    for i in range(round(T / 1e-3)):
+        t = i * 1e-3
+        w = ctrl.compute(t, body.measure(meas), hold(t, ref), None if diag is None else diag(t))
+        body.step(w)
+        err.append(np.linalg.norm(body.x[0:3]))
+    return np.array(err), ctrl
+
+
+@pytest.mark.parametrize("knowledge, tol", [("oracle", 5e-3), ("estimated", 0.08),
+                                            ("bounds", 0.08)])
+def test_rgftsmc_fault_compensation_on_wrench(knowledge, tol):
+    """Seed 000's concurrent faults (ρ1 = 0.48, f1 = 4, d1 = 5; ρ2,3,4 = 0.36, …) at 0.5 s.
+
+    Without fault knowledge ("none") the z channel settles about 0.4 m off (ρ1, f1, d1
+    uncompensated). The oracle compensates f1, d1 exactly (eq. 36) and ρ: error < 5 mm.
+    With the Assumption 2 bounds (and, for "estimated", a perfect diagnosis of ρ) the bias and
+    disturbance on z are only countered by (D1 + F1/m) Θ(s), and Θ < 1 needs |s| ≫ τ to
+    produce it: k s + 7.1 Θ(s) = 7 m/s² gives |s| ≈ 0.1 m/s, |e| ≈ 5 cm (bounds: 1 cm, the
+    uncompensated ρ1 happens to offset d1 + f1); we allow 8 cm.
+    """
+    P = make_params("wrench")
+    bounds = FaultBounds(F=(4.0, 0.1, 2.0, 3.0), D=(5.0, 0.5, 2.0, 1.5))
+    diag = None
+    if knowledge == "estimated":  # a perfect diagnosis: the true gains, from the fault on
+
+        def diag(t):
+            return Diagnosis(est_gain=_s000_faults(t)[0], fault_class=np.zeros(4, dtype=int))
+
+    ctx = ctx_for(P, knowledge=knowledge, bounds=bounds,
+                  oracle=_s000_faults if knowledge == "oracle" else None)
+    err, ctrl = _fly_faulted(RGFTSMC(ctx), P, diag)
+    assert err[:500].max() < 1e-3  # healthy hover before the faults
+    assert err.max() < tol, err.max()
+    rho = [0.48, 0.36, 0.36, 0.36] if knowledge != "bounds" else [0, 0, 0, 0]
+    assert ctrl.telemetry[6:10] == pytest.approx(rho)
+    err_none, _ = _fly_faulted(RGFTSMC(ctx_for(P)), P)
+    assert err_none[-500:].min() > 0.2
+
+
+def test_rgftsmc_knowledge_modes_read_what_the_docstring_says():
+    calls = []
+
+    def oracle(t):
+        calls.append(t)
+        return np.array([0.5, 0.8, 1.0, 1.0]), np.zeros(4), np.zeros(4)
+
+    meas, ref = Measurement(), ReferenceSample()
+    # wrench airframe: ρ_j = 1 − gain_j
+    c = RGFTSMC(ctx_for(make_params("wrench"), knowledge="oracle", oracle=oracle))
+    c.compute(0.25, meas, ref, None)
+    assert calls == [0.25] and c.telemetry[6:10] == pytest.approx([0.5, 0.2, 0.0, 0.0])
+    # rotor airframe: the allocator handles rotor gains, ρ = 0 on the channels
+    c = RGFTSMC(ctx_for(make_params("pixhawk"), knowledge="oracle", oracle=oracle))
+    w = c.compute(0.5, meas, ref, None)
+    assert c.telemetry[6:10] == pytest.approx([0, 0, 0, 0])
+    assert w[0] == pytest.approx(0.625 * G)
+    # estimated: ρ̂ from the diagnosis (wrench), nothing without one
+    c = RGFTSMC(ctx_for(make_params("wrench"), knowledge="estimated"))
+    d = Diagnosis(est_gain=np.array([0.9, 1.0, 0.7, 1.0]), fault_class=np.zeros(4, dtype=int))
+    w = c.compute(0.0, meas, ref, d)
+    assert c.telemetry[6:10] == pytest.approx([0.1, 0.0, 0.3, 0.0])
+    assert w[0] == pytest.approx(2.0 * G / 0.9)
+    c.compute(0.0, meas, ref, None)
+    assert c.telemetry[6:10] == pytest.approx([0, 0, 0, 0])
+
+
+def test_interface_and_registry():
+    from controllers.base import Controller
+    from controllers.registry import controller_class
+
+    P = make_params("pixhawk")
+    for key, cls in [("ftsmc", FTSMC), ("rgftsmc", RGFTSMC), ("nftsmc", NFTSMC),
+                     ("rbf_smc", RBFSMC)]:
+        assert controller_class(key) is cls and cls.name == key and cls.output == "wrench"
+        c = cls(ctx_for(P), cls.Gains())
+        assert isinstance(c, Controller)
+        assert c.telemetry.shape == (len(c.telemetry_names),) and c.desired_rpy.shape == (3,)
+        with pytest.raises(AttributeError):  # frozen gains
+            c.gains.max_tilt = 1.0  # type: ignore[misc]
+
+
+def test_reset_gives_identical_runs():
+    P = make_params("pixhawk")
+    for make in (lambda: NFTSMC(ctx_for(P)), lambda: RBFSMC(ctx_for(P))):
+        c = make()
+        a = fly(c, P, 0.5)["wrench"]
+        b = fly(c, P, 0.5)["wrench"]  # fly() calls reset()
+        np.testing.assert_array_equal(a, b)
+
+
+def test_compute_cost_is_tens_of_microseconds():
+    """Loose guard of the per-step cost (the report gives the measured numbers)."""
+    P = make_params("pixhawk")
+    meas, ref = Measurement(), ReferenceSample()
+    meas.pos_w[:] = (0.1, -0.2, 0.3)
+    meas.euler_rpy[:] = (0.02, -0.01, 0.1)
+    meas.omega_b[:] = (0.1, 0.2, -0.1)
+    step_reference(0.0, ref)
+    for cls in (FTSMC, RGFTSMC, NFTSMC, RBFSMC):
+        c = cls(ctx_for(P))
+        n = 2000
+        dt = min(timeit.repeat(lambda c=c: c.compute(0.0, meas, ref, None), number=n, repeat=3))
+        assert dt / n < 200e-6, (cls.name, dt / n)
+
+
+def test_gains_parse_from_scenario_tables():
+    """Gains go through the scenario parser: per-channel triples, Literal names, odd exponents."""
+    from uav_mj.config import parse
+
+    g = parse(FTSMCGains, {"k1_att": [12, 12, 6], "switching": "sgn", "p_pos": 7, "q_pos": 5})
+    assert g.k1_att == (12.0, 12.0, 6.0) and g.switching == "sgn" and g.q_pos / g.p_pos == 5 / 7
+    c = FTSMC(ctx_for(make_params("pixhawk")), g)
+    assert [ch.k for ch in c.channels[3:]] == [12.0, 12.0, 6.0]
+    with pytest.raises(ConfigError, match=r"controller\.gains\.switching"):
+        parse(FTSMCGains, {"switching": "tanh"}, prefix="controller.gains")
+    with pytest.raises(ConfigError, match="odd"):
+        parse(RGFTSMCGains, {"m_att": 14})
+    with pytest.raises(ConfigError, match=r"k_att"):
+        parse(RGFTSMCGains, {"k_att": -1.0})
+    with pytest.raises(ConfigError, match="unknown key 'kp'"):
+        parse(NFTSMCGains, {"kp": 1.0})
+    g = parse(RBFSMCGains, {"gamma_att": [40, 40, 10], "n_centres": 7})
+    c = RBFSMC(ctx_for(make_params("wrench")), g)
+    assert len(c.nets[0].w) == 7 and c.nets[5].gamma == 10.0

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
+from uav_mj.analysis import convergence_time, total_variation_rate
+from uav_mj.analysis import rmse as _rmse
 from uav_mj.simulation import FlightResult
 
 
@@ -15,32 +16,6 @@ def tilt_deg(quat_wxyz: np.ndarray) -> np.ndarray:
     q = np.asarray(quat_wxyz)
     zz = 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2)
     return np.degrees(np.arccos(np.clip(zz, -1.0, 1.0)))
-
-
-def total_variation_rate(x: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Σ|Δx| per second, per column: the chattering measure of seed 000/002 comparisons."""
-    if len(t) < 2:
-        return np.zeros(x.shape[1:])
-    return np.abs(np.diff(x, axis=0)).sum(axis=0) / (t[-1] - t[0])
-
-
-def _rmse(e: np.ndarray) -> float:
-    return float(math.sqrt(np.mean(np.sum(e * e, axis=1)))) if len(e) else float("nan")
-
-
-def recovery_time(t: np.ndarray, err: np.ndarray, t_fault: float, band: float) -> float:
-    """Time after ``t_fault`` until the error stays below ``band`` (NaN: never)."""
-    after = t >= t_fault
-    if not after.any():
-        return float("nan")
-    ta, ea = t[after], err[after]
-    above = np.flatnonzero(ea > band)
-    if not len(above):
-        return 0.0
-    last = above[-1]
-    if last == len(ea) - 1:
-        return float("nan")
-    return float(ta[last + 1] - t_fault)
 
 
 def compute_metrics(res: FlightResult) -> dict[str, Any]:
@@ -93,7 +68,8 @@ def compute_metrics(res: FlightResult) -> dict[str, Any]:
         item["rmse_before_m"] = _rmse(err[before])
         item["rmse_after_m"] = _rmse(err[after])
         item["max_err_after_m"] = float(en[after].max()) if after.any() else float("nan")
-        item["recovery_time_s"] = recovery_time(t, en, t0, band=max(0.1, 2 * item["rmse_before_m"]))
+        band = max(0.1, 2 * item["rmse_before_m"]) if before.any() else 0.1
+        item["recovery_time_s"] = convergence_time(t, en, band, t_from=t0)
         faults.append(item)
     out["faults"] = faults
     out["events"] = [{"t": float(a), "text": b} for a, b in res.events]

@@ -97,6 +97,24 @@ def flight_cases(duration: float) -> list[tuple[str, object]]:
     return cases
 
 
+def rotorpy_line(python: str | None, ours: dict[str, float]) -> str:
+    """RotorPy's SE3 hover at 1 kHz on this machine, in this run, and our ratio to it."""
+    import subprocess
+
+    script = Path(__file__).resolve().parent / "bench_rotorpy.py"
+    code = f"import runpy; m = runpy.run_path({str(script)!r}); print(m['rotorpy_hover_rtf']())"
+    exe = python or sys.executable
+    proc = subprocess.run([exe, "-c", code], capture_output=True, text=True)
+    if proc.returncode != 0:
+        last = (proc.stderr.strip().splitlines() or ["?"])[-1]
+        return f"RotorPy: not available with {exe} ({last}); pip install rotorpy"
+    rtf = float(proc.stdout.strip().splitlines()[-1])
+    line = f"RotorPy 3 SE3 hover, 1 kHz: {rtf:.2f}× real time"
+    if "first" in ours:
+        line += f"; uav-mj quad PID hover: {ours['first']:.0f}× ({ours['first'] / rtf:.0f}× faster)"
+    return line
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short flights (CI smoke run)")
@@ -107,11 +125,17 @@ def main(argv: list[str] | None = None) -> int:
         help="run only these sections (repeatable)",
     )
     ap.add_argument("--rotorpy", action="store_true", help="also fly RotorPy's SE3 hover")
+    ap.add_argument(
+        "--rotorpy-python",
+        default=None,
+        help="a Python interpreter that has rotorpy installed (default: this one)",
+    )
     a = ap.parse_args(argv)
     sections = set(a.only or ("flights", "render", "campaign"))
     if a.rotorpy:
         sections.add("rotorpy")
     duration = 1.0 if a.quick else 5.0
+    ours_rtf: dict[str, float] = {}
     print(
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
         f"Python {platform.python_version()}, MuJoCo {mujoco.__version__}, numpy {np.__version__}"
@@ -121,6 +145,7 @@ def main(argv: list[str] | None = None) -> int:
         print("|---|---:|---:|---:|---:|")
         for label, sc in flight_cases(duration):
             r = bench_scenario(sc, repeats=1 if a.quick else 3)
+            ours_rtf.setdefault("first", r["rtf"])
             flag = " (diverged)" if r["diverged"] else ""
             print(
                 f"| {label}{flag} | {r['us_per_step']:.1f} | {r['bare_us']:.2f} | "
@@ -150,12 +175,7 @@ def main(argv: list[str] | None = None) -> int:
                     f"scaling {f2 / f1:.2f}×"
                 )
     if "rotorpy" in sections:
-        try:
-            from scripts.bench_rotorpy import rotorpy_hover_rtf
-        except ImportError as exc:
-            print(f"\nrotorpy: not installed ({exc})")
-        else:
-            print(f"\nRotorPy SE3 hover at 1 kHz: {rotorpy_hover_rtf():.2f}× real time")
+        print("\n" + rotorpy_line(a.rotorpy_python, ours_rtf))
     return 0
 
 

@@ -1,0 +1,559 @@
+"""Unit tests of the seed 001 EKF fault-observer bank, on an analytic plant (no MuJoCo).
+
+The analytic plant (also used by ``test_reconfig_unit.py``): a rigid body (quaternion attitude,
+full Euler rotational equation, translational dynamics in the world frame) integrated with
+semi-implicit Euler at 2 kHz; each rotor's thrust is the command through a first-order lag
+(Euler-integrated at the physics rate, as MuJoCo does) times the true effectiveness gain.
+
+Sensors, sampled at the bank/control rate (500 Hz): gyro = ω + N(0, 0.005² (rad/s)²),
+accelerometer = specific force F_b / m + N(0, 0.05² (m/s²)²), both white; position, velocity and
+attitude exact (the observer reads only gyro and accelerometer).
+
+Excitation: the craft hovers under a small PD attitude/altitude controller with nominal
+pseudo-inverse allocation (no dither, no manoeuvre). That is enough: the observer's sensitivity to
+rotor i's gain is rotor i's column of B6 times its thrust, non-zero at hover (see ekf_bank).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from controllers.observers.ekf_bank import (
+    EKFBank,
+    EKFBankGains,
+    MotorLag,
+    RotorModel,
+    SingleRotorEKF,
+    input_matrix,
+    process_jacobian,
+    process_model,
+)
+from uav_mj.params import NominalParams
+from uav_mj.rotations import quat_to_matrix, quat_to_rpy
+from uav_mj.types import Measurement
+
+pytestmark = pytest.mark.unit
+
+GYRO_SIGMA = 0.005  # rad/s
+ACC_SIGMA = 0.05  # m/s²
+
+
+# ----------------------------------------------------------------------------------------------
+# Analytic airframes and plant (shared with test_reconfig_unit.py)
+# ----------------------------------------------------------------------------------------------
+
+
+def _frozen(a) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+def rotor_params(name: str, mass: float, inertia, arm: float, azimuth_deg, spin, tilt_deg: float,
+                 torque_ratio: float, ctrl_max: float, motor_tau: float,
+                 drag_angular=(0.0, 0.0, 0.0)) -> NominalParams:
+    """NominalParams of a planar multirotor, built analytically (what ``from_model`` derives).
+
+    Rotor i sits at ``arm`` along azimuth_deg[i] (x forward, y left); ``spin[i] = +1`` for a
+    rotor whose reaction torque is along +z. Each axis is tilted by ``tilt_deg`` about the arm,
+    towards the tangent that adds to the reaction torque (SPEC §2.2).
+    """
+    az = np.radians(azimuth_deg)
+    nu = len(az)
+    gam = math.radians(tilt_deg)
+    B6 = np.zeros((6, nu))
+    pos = np.zeros((nu, 3))
+    axis = np.zeros((nu, 3))
+    for i, (a, s) in enumerate(zip(az, spin, strict=True)):
+        r = arm * np.array([math.cos(a), math.sin(a), 0.0])
+        t = np.array([-math.sin(a), math.cos(a), 0.0])
+        ax = math.cos(gam) * np.array([0.0, 0.0, 1.0]) + math.sin(gam) * s * t
+        B6[:3, i] = ax
+        B6[3:, i] = np.cross(r, ax) + s * torque_ratio * ax
+        pos[i] = r
+        axis[i] = ax
+    return NominalParams(
+        airframe=name,
+        kind="rotor",
+        mass=mass,
+        gravity=9.81,
+        inertia=_frozen(np.diag(inertia)),
+        actuator_names=tuple(f"rotor{i + 1}" for i in range(nu)),
+        B6=_frozen(B6),
+        B4=_frozen(B6[2:]),
+        ctrl_min=_frozen(np.zeros(nu)),
+        ctrl_max=_frozen(np.full(nu, ctrl_max)),
+        motor_tau=_frozen(np.full(nu, motor_tau)),
+        rotor_pos_b=_frozen(pos),
+        rotor_axis_b=_frozen(axis),
+        torque_ratio=_frozen(np.asarray(spin, dtype=float) * torque_ratio),
+        drag_linear=_frozen(np.zeros(3)),
+        drag_quadratic=_frozen(np.zeros(3)),
+        drag_angular=_frozen(drag_angular),
+        hover_ctrl=_frozen(np.full(nu, mass * 9.81 / nu / math.cos(gam))),
+        dt_physics=0.0005,
+    )
+
+
+def hex_params(**kw) -> NominalParams:
+    """Seed 001's tilted hex (SPEC §2.2): 7.5 kg, arm 0.45 m, 10° alternate tilt, c = 0.0220 m."""
+    return rotor_params("tilted_hex", 7.5, (0.363, 0.363, 0.651), 0.45,
+                        (-30, -90, -150, 150, 90, 30), (1, -1, 1, -1, 1, -1), 10.0, 0.0220,
+                        ctrl_max=kw.pop("ctrl_max", 25.0), motor_tau=kw.pop("motor_tau", 0.04),
+                        **kw)
+
+
+def quad_params(**kw) -> NominalParams:
+    """Seed 002's Pixhawk quad (SPEC §2.1): 0.625 kg, plus layout, 5 N per rotor."""
+    return rotor_params("pixhawk_quad", 0.625, (2.3e-3, 2.4e-3, 2.6e-3), 0.1275,
+                        (0, 90, 180, 270), (1, -1, 1, -1), 0.0, 9.943e-3,
+                        ctrl_max=kw.pop("ctrl_max", 5.0), motor_tau=kw.pop("motor_tau", 0.02),
+                        **kw)
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+    ])
+
+
+class AnalyticPlant:
+    """Rigid multirotor with motor lag and per-rotor effectiveness gains (the fault truth).
+
+    ``gain_fn(t) -> (nu,)`` gives the true gains. ``step(u)`` advances one control period
+    (``n_sub`` physics steps) with the command held, then returns the measurement.
+    """
+
+    def __init__(self, params: NominalParams, dt_ctrl: float = 0.002, n_sub: int = 4,
+                 gain_fn=None, seed: int = 0, noise: bool = True, quat0=None):
+        self.p = params
+        self.dt = dt_ctrl / n_sub
+        self.n_sub = n_sub
+        self.gain_fn = gain_fn or (lambda t: np.ones(params.nu))
+        self.rng = np.random.default_rng(seed)
+        self.noise = noise
+        self.J = np.asarray(params.inertia)
+        self.Jinv = np.linalg.inv(self.J)
+        self.t = 0.0
+        self.pos = np.zeros(3)
+        self.vel = np.zeros(3)
+        self.quat = np.array([1.0, 0, 0, 0]) if quat0 is None else np.asarray(quat0, float)
+        self.omega = np.zeros(3)
+        self.T = np.array(params.hover_ctrl, dtype=float)  # lag state starts at hover
+        tau = np.asarray(params.motor_tau, dtype=float)
+        # Euler step of the lag at the physics rate (MuJoCo's default integrator does the same)
+        self._lag_alpha = np.where(tau > 0, self.dt / np.where(tau > 0, tau, 1.0), 1.0)
+        self.meas = Measurement()
+        self._spec = np.zeros(3)
+        self._update_meas()
+
+    def step(self, u: np.ndarray) -> Measurement:
+        p = self.p
+        u = np.clip(u, p.ctrl_min, p.ctrl_max)
+        for _ in range(self.n_sub):
+            g = self.gain_fn(self.t)
+            thrust = g * self.T
+            w = p.B6 @ thrust
+            F_b, tau_b = w[:3], w[3:]
+            tau_b = tau_b - p.drag_angular * self.omega
+            R = quat_to_matrix(self.quat)
+            acc_w = R @ F_b / p.mass - np.array([0.0, 0.0, p.gravity])
+            om_dot = self.Jinv @ (tau_b - np.cross(self.omega, self.J @ self.omega))
+            self._spec = F_b / p.mass
+            # semi-implicit Euler
+            self.vel = self.vel + self.dt * acc_w
+            self.pos = self.pos + self.dt * self.vel
+            self.omega = self.omega + self.dt * om_dot
+            th = self.omega * self.dt
+            a = np.linalg.norm(th)
+            dq = np.array([1.0, 0, 0, 0]) if a < 1e-15 else np.concatenate(
+                [[math.cos(a / 2)], math.sin(a / 2) * th / a])
+            self.quat = _quat_mul(self.quat, dq)
+            self.quat /= np.linalg.norm(self.quat)
+            self.T = self.T + self._lag_alpha * (u - self.T)
+            self.t += self.dt
+        # specific force at the sample time (with the lag state reached at the end)
+        self._spec = p.B6[:3] @ (self.gain_fn(self.t) * self.T) / p.mass
+        self._update_meas()
+        return self.meas
+
+    def _update_meas(self) -> None:
+        m = self.meas
+        m.t = self.t
+        m.pos_w = self.pos.copy()
+        m.vel_w = self.vel.copy()
+        m.quat_wxyz = self.quat.copy()
+        m.euler_rpy = np.array(quat_to_rpy(self.quat))
+        gyro = self.omega.copy()
+        acc = self._spec.copy() if self.t > 0 else self.p.B6[:3] @ self.T / self.p.mass
+        if self.noise:
+            gyro += self.rng.normal(0.0, GYRO_SIGMA, 3)
+            acc += self.rng.normal(0.0, ACC_SIGMA, 3)
+        m.omega_b = gyro
+        m.acc_b = acc
+
+
+class HoverPD:
+    """Small PD attitude + altitude hold with nominal pseudo-inverse allocation (test helper)."""
+
+    def __init__(self, params: NominalParams, kp_att=30.0, kd_att=8.0, kp_z=4.0, kd_z=3.0):
+        self.p = params
+        self.pinv = np.linalg.pinv(params.B4)
+        self.kp_att, self.kd_att, self.kp_z, self.kd_z = kp_att, kd_att, kp_z, kd_z
+
+    def __call__(self, meas: Measurement) -> np.ndarray:
+        p = self.p
+        rpy = meas.euler_rpy
+        err = np.array([rpy[0], rpy[1], 0.0])
+        alpha = -self.kp_att * err - self.kd_att * meas.omega_b
+        tau = np.asarray(p.inertia) @ alpha
+        az = -self.kp_z * meas.pos_w[2] - self.kd_z * meas.vel_w[2]
+        fz = p.mass * (p.gravity + az) / max(0.5, math.cos(rpy[0]) * math.cos(rpy[1]))
+        return np.clip(self.pinv @ np.array([fz, *tau]), p.ctrl_min, p.ctrl_max)
+
+
+def fly(params, bank, gain_fn, T, seed=0, dt=0.002, record=False):
+    """Closed-loop hover of the analytic plant with ``bank`` in the loop (diagnosis only)."""
+    plant = AnalyticPlant(params, dt_ctrl=dt, gain_fn=gain_fn, seed=seed)
+    ctrl = HoverPD(params)
+    u = np.array(params.hover_ctrl, dtype=float)
+    n = round(T / dt)
+    log = {"t": [], "ghat": [], "est": [], "cls": [], "raw": []}
+    meas = plant.meas
+    for k in range(n):
+        t = k * dt
+        diag = bank.step(t, meas, u)
+        if record:
+            log["t"].append(t)
+            log["est"].append(diag.est_gain.copy())
+            log["cls"].append(diag.fault_class.copy())
+            log["raw"].append(bank.x[:, 6].copy())
+        u = ctrl(meas)
+        meas = plant.step(u)
+    return {k: np.array(v) for k, v in log.items()} if record else None
+
+
+def step_gain(rotor: int, value: float, t0: float, nu: int = 6):
+    """True gains: rotor ``rotor`` (0-based) steps to ``value`` at ``t0``."""
+
+    def fn(t):
+        g = np.ones(nu)
+        if t >= t0:
+            g[rotor] = value
+        return g
+
+    return fn
+
+
+def _random_inputs(params, rng, k):
+    u = np.array(params.hover_ctrl) * (1.0 + 0.3 * rng.standard_normal(params.nu))
+    return np.clip(u, 0.0, None) + 0.1 * k % 3
+
+
+# ----------------------------------------------------------------------------------------------
+# Model and filter mathematics
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("i", [0, 2, 5])
+def test_jacobian_matches_central_differences(i):
+    P = hex_params(drag_angular=(0.02, 0.02, 0.05))
+    m = RotorModel(P, 0.002)
+    rng = np.random.default_rng(i)
+    x = np.concatenate([rng.normal(0, 2.0, 3), rng.normal(0, 1, 3), [0.8]])
+    T_mean = 12.0 + rng.normal(0, 3, 6)
+    T_next = 12.0 + rng.normal(0, 3, 6)
+    base = np.array([1.0, 0.9, 0.8, 1.0, 1.1, 0.7])
+    a_drag = rng.normal(0, 0.1, 3)
+    Phi = process_jacobian(m, x, i, T_mean, T_next)
+    num = np.zeros((7, 7))
+    for k in range(7):
+        h = 1e-6 * max(1.0, abs(x[k]))
+        xp, xm = x.copy(), x.copy()
+        xp[k] += h
+        xm[k] -= h
+        num[:, k] = (process_model(m, xp, i, T_mean, T_next, base, a_drag)
+                     - process_model(m, xm, i, T_mean, T_next, base, a_drag)) / (2 * h)
+    scale = np.maximum(np.abs(Phi), 1e-3)
+    assert np.max(np.abs(num - Phi) / scale) < 1e-6
+    # the a-columns are exactly zero: the specific force has no memory (module docstring)
+    assert np.all(Phi[:, 3:6] == 0.0)
+
+    # the bank builds the same Φ̄ (with √S folded in) for filter i
+    bank = EKFBank(P, EKFBankGains(), 0.002)
+    bank.start(x[:3], x[3:6])
+    bank.x[:] = x
+    bank.filter_step(T_mean, T_next, base, np.zeros(6), a_drag)
+    np.testing.assert_allclose(bank._Phi[i] / math.sqrt(bank.gains.S), Phi, rtol=1e-12,
+                               atol=1e-15)
+
+
+def test_ekf_equals_plain_kalman_filter_on_linear_model():
+    """Isotropic inertia, no drag: ω × Jω ≡ 0, so the model is linear and the EKF is a KF."""
+    P = rotor_params("iso", 2.0, (0.05, 0.05, 0.05), 0.3, (0, 60, 120, 180, 240, 300),
+                     (1, -1, 1, -1, 1, -1), 10.0, 0.02, ctrl_max=20.0, motor_tau=0.03)
+    dt = 0.002
+    G = EKFBankGains(S=1.04, q_thrust_rel=0.0, q_gain=1e-6)
+    bank = EKFBank(P, G, dt)
+    rng = np.random.default_rng(3)
+    om0, acc0 = np.array([0.1, -0.2, 0.3]), np.array([0.0, 0.0, 9.8])
+    bank.start(om0, acc0)
+    lag = MotorLag(P.motor_tau, dt)
+    # plain KF per filter, matrices written out from B6 directly
+    Bf, Bt = np.asarray(P.B6[:3]), np.asarray(P.B6[3:])
+    Jinv = np.linalg.inv(np.asarray(P.inertia))
+    H = np.hstack([np.eye(6), np.zeros((6, 1))])
+    R = np.diag(G.r_omega + G.r_acc)
+    Q = np.diag(G.q_omega + G.q_acc + (G.q_gain,))
+    xs = [np.concatenate([om0, acc0, [G.g0]]) for _ in range(6)]
+    Ps = [np.diag([G.p0_omega] * 3 + [G.p0_acc] * 3 + [G.p0_gain]) for _ in range(6)]
+    base = np.ones(6)
+    for k in range(250):
+        u = _random_inputs(P, rng, k)
+        Tm, Tn = lag.advance(u)
+        z = np.concatenate([om0 + rng.normal(0, 0.01, 3), acc0 + rng.normal(0, 0.2, 3)])
+        bank.filter_step(Tm, Tn, base, z)
+        for i in range(6):
+            others = base * Tm
+            others[i] = 0.0
+            others_n = base * Tn
+            others_n[i] = 0.0
+            F = np.zeros((7, 7))
+            F[:3, :3] = np.eye(3)
+            F[:3, 6] = dt * Jinv @ Bt[:, i] * Tm[i]
+            F[3:6, 6] = Bf[:, i] * Tn[i] / P.mass
+            F[6, 6] = 1.0
+            b = np.concatenate([dt * Jinv @ Bt @ others, Bf @ others_n / P.mass, [0.0]])
+            x_pred = F @ xs[i] + b
+            P_pred = G.S * F @ Ps[i] @ F.T + Q
+            S_in = H @ P_pred @ H.T + R
+            K = P_pred @ H.T @ np.linalg.inv(S_in)
+            xs[i] = x_pred + K @ (z - H @ x_pred)
+            Ps[i] = (np.eye(7) - K @ H) @ P_pred  # textbook short form
+        X = np.array(xs)
+        PP = np.array(Ps)
+        assert np.max(np.abs(X - bank.x)) < 1e-12 * max(1.0, np.abs(X).max())
+        assert np.max(np.abs(PP - bank.P)) < 1e-12 * np.abs(PP).max()
+
+
+def test_bank_equals_per_filter_loop():
+    P = hex_params(drag_angular=(0.01, 0.01, 0.03))
+    G = EKFBankGains(q_thrust_rel=0.02, q_gain=1e-6)
+    dt = 0.002
+    bank = EKFBank(P, G, dt)
+    refs = [SingleRotorEKF(bank.model, i, G) for i in range(6)]
+    rng = np.random.default_rng(1)
+    om0, acc0 = np.array([0.3, -0.2, 0.5]), np.array([0.1, 0.0, 9.8])
+    bank.start(om0, acc0)
+    for r in refs:
+        r.init(om0, acc0)
+    lag = MotorLag(P.motor_tau, dt)
+    for k in range(300):
+        Tm, Tn = lag.advance(_random_inputs(P, rng, k))
+        base = np.ones(6)
+        if k > 100:  # re-based models after an accepted fault on rotor 3
+            base[2] = 0.7
+        z = np.concatenate([om0 + rng.normal(0, 0.05, 3), acc0 + rng.normal(0, 0.3, 3)])
+        a_drag = rng.normal(0, 0.01, 3)
+        bank.filter_step(Tm, Tn, base, z, a_drag)
+        for r in refs:
+            r.step(Tm, Tn, base, z, a_drag)
+        X = np.array([r.x for r in refs])
+        PP = np.array([r.P for r in refs])
+        nis = np.array([r.nis for r in refs])
+        ll = np.array([r.loglik for r in refs])
+        assert np.max(np.abs(X - bank.x)) < 1e-12 * max(1.0, np.abs(X).max()), k
+        assert np.max(np.abs(PP - bank.P)) < 1e-12 * np.abs(PP).max(), k
+        assert np.max(np.abs(nis - bank.nis)) < 1e-12 * max(1.0, np.abs(nis).max()), k
+        assert np.max(np.abs(ll - bank.loglik)) < 1e-12 * max(1.0, np.abs(ll).max()), k
+    # and Γ̄ really has column i zeroed (seed 001 eq. 16)
+    Gam = input_matrix(bank.model, 4, Tm, Tn, np.ones(6))
+    assert np.all(Gam[:, 4] == 0.0) and np.all(Gam[6] == 0.0)
+
+
+def test_joseph_covariance_stays_symmetric_positive_definite():
+    P = hex_params()
+    bank = EKFBank(P, EKFBankGains(S=1.08), 0.002)
+    fly(P, bank, step_gain(2, 0.7, 0.1), 1.0)
+    assert np.array_equal(bank.P, bank.P.transpose(0, 2, 1))
+    assert np.linalg.eigvalsh(bank.P).min() > 0.0
+
+
+# ----------------------------------------------------------------------------------------------
+# Diagnosis on the analytic hex
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_no_fault_no_alarm_for_six_seconds(seed):
+    P = hex_params()
+    bank = EKFBank(P, EKFBankGains(), 0.002)
+    log = fly(P, bank, lambda t: np.ones(6), 6.0, seed=seed, record=True)
+    assert bank.events == []
+    assert np.all(log["cls"] == 0)
+    late = log["t"] > 0.3
+    # estimates sit at 1 within well under the 0.15 environmental band
+    assert np.abs(log["est"][late] - 1.0).max() < 0.02
+    assert bank.decision.isolated == -1
+
+
+def test_thirty_percent_loss_on_rotor3_isolates_rotor3_only():
+    P = hex_params()
+    bank = EKFBank(P, EKFBankGains(), 0.002)
+    log = fly(P, bank, step_gain(2, 0.7, 0.1), 0.8, record=True)
+    assert [e[1].split(":")[0] for e in bank.events] == ["rotor3"]
+    t_detect = bank.events[0][0]
+    assert 0.1 < t_detect < 0.35  # detected 0.16 s after the step with the defaults
+    cls = log["cls"]
+    assert np.all(cls[:, [0, 1, 3, 4, 5]] == 0)  # the others never flicker
+    assert cls[-1, 2] == 1
+    assert abs(bank.est_gain[2] - 0.7) < 0.05
+    assert np.abs(bank.est_gain[[0, 1, 3, 4, 5]] - 1.0).max() < 0.05
+    diag = bank._diagnosis()
+    assert diag.isolated == 2 and diag.fault_class[2] == 1
+
+
+def test_two_faults_rotor3_step_and_rotor6_ramp_are_both_isolated():
+    """Seed 001 Fig. 7: rotor 3 to 74 % at 0.1 s, rotor 6 drifting to 68 % from 0.25 s."""
+
+    def gains(t):
+        g = np.ones(6)
+        if t >= 0.1:
+            g[2] = 0.74
+        if t >= 0.25:  # ramp over 0.25 s (the paper does not give the rate)
+            g[5] = 1.0 - 0.32 * min(1.0, (t - 0.25) / 0.25)
+        return g
+
+    P = hex_params()
+    bank = EKFBank(P, EKFBankGains(), 0.002)
+    log = fly(P, bank, gains, 1.0, record=True)
+    names = [e[1].split(":")[0] for e in bank.events]
+    assert names == ["rotor3", "rotor6"]
+    assert np.all(log["cls"][:, [0, 1, 3, 4]] == 0)
+    assert list(bank.fault_class) == [0, 0, 1, 0, 0, 1]
+    assert abs(bank.est_gain[2] - 0.74) < 0.05
+    assert abs(bank.est_gain[5] - 0.68) < 0.05
+    assert np.abs(bank.est_gain[[0, 1, 3, 4]] - 1.0).max() < 0.05
+
+
+def test_failure_class_and_hysteresis():
+    P = hex_params()
+    bank = EKFBank(P, EKFBankGains(), 0.002)
+    log = fly(P, bank, step_gain(4, 0.0, 0.1), 0.6, record=True)
+    assert [e[1].split(",")[0] for e in bank.events] == ["rotor5: failure"]
+    assert bank.fault_class[4] == 2 and bank.est_gain[4] < 0.1
+    # once set, the class does not flicker although ĝ5 is noisy around 0
+    k0 = np.flatnonzero(log["cls"][:, 4] == 2)[0]
+    assert np.all(log["cls"][k0:, 4] == 2)
+
+
+def _time_to_band(S: float, band: float = 0.05):
+    P = hex_params()
+    bank = EKFBank(P, EKFBankGains(S=S, g0=0.0), 0.002)
+    log = fly(P, bank, lambda t: np.ones(6), 0.6, record=True)
+    err = np.abs(log["raw"] - 1.0).max(axis=1)
+    outside = np.flatnonzero(err >= band)
+    t_in = log["t"][outside[-1] + 1] if outside[-1] + 1 < len(err) else math.inf
+    spread = (log["raw"][log["t"] > 0.45] - 1.0).std(axis=0).mean()
+    return t_in - bank.gains.t_start, spread
+
+
+def test_larger_fading_factor_converges_faster_but_noisier():
+    """Seed 001 Fig. 5: S = 1.0 slow (> 0.2 s), 1.04 ≈ 0.14 s, 1.08 ≈ 0.11 s but noisier."""
+    t10, _ = _time_to_band(1.0)
+    t104, n104 = _time_to_band(1.04)
+    t108, n108 = _time_to_band(1.08)
+    assert t10 > t104 > t108
+    assert t10 > 0.2
+    assert 0.08 < t104 < 0.25
+    assert n108 > n104
+
+
+def test_log_space_statistics_do_not_underflow_over_long_runs():
+    P = hex_params()
+    G = EKFBankGains()
+    bank = EKFBank(P, G, 0.002)
+    plant = AnalyticPlant(P, gain_fn=step_gain(2, 0.7, 0.5), seed=4)
+    ctrl = HoverPD(P)
+    u = np.array(P.hover_ctrl)
+    meas = plant.meas
+    # what a bank multiplying (normalised) likelihoods would hold: μ ← μ L / Σ μ L
+    naive = np.full(6, 1.0 / 6)
+    lam = math.exp(-0.002 / G.loglik_tau)
+    for k in range(5000):  # 10 s
+        bank.step(k * 0.002, meas, u)
+        if k * 0.002 >= G.t_start:
+            naive = naive * np.exp(bank.loglik - bank.loglik.max())
+            naive /= naive.sum()
+        u = ctrl(meas)
+        meas = plant.step(u)
+    # the product underflowed to exact zeros during the fault transient and can never recover,
+    # although after re-basing the healthy filters explain the data as well as rotor 3's
+    assert np.count_nonzero(naive == 0.0) >= 1
+    L = bank.decision.loglik
+    assert np.all(np.isfinite(L))
+    assert L.min() >= G.loglik_floor / (1.0 - lam) - 1e-9
+    p = bank.probabilities()
+    assert np.all(np.isfinite(p)) and abs(p.sum() - 1.0) < 1e-12 and p.min() > 0.0
+    assert list(bank.fault_class) == [0, 0, 1, 0, 0, 0]
+
+
+def test_bank_is_generic_pixhawk_quad_rotor2_loss():
+    P = quad_params()
+    bank = EKFBank(P, EKFBankGains(), 0.002)
+    fly(P, bank, step_gain(1, 0.7, 0.1, nu=4), 0.8)
+    assert [e[1].split(":")[0] for e in bank.events] == ["rotor2"]
+    assert abs(bank.est_gain[1] - 0.7) < 0.05
+    assert list(bank.fault_class) == [0, 1, 0, 0]
+
+
+def test_diagnosis_is_nominal_before_start_and_events_format():
+    P = hex_params()
+    bank = EKFBank(P, EKFBankGains(), 0.002)
+    meas = Measurement(acc_b=np.array([0.0, 0.0, 9.81]))
+    d = bank.step(0.0, meas, np.array(P.hover_ctrl))
+    assert np.all(d.est_gain == 1.0) and np.all(d.fault_class == 0) and d.isolated == -1
+    assert len(bank.telemetry) == len(bank.telemetry_names) == 18
+    bank2 = EKFBank(P, EKFBankGains(), 0.002)
+    fly(P, bank2, step_gain(2, 0.7, 0.1), 0.5)
+    t, text = bank2.events[0]
+    assert text.startswith("rotor3: gain fault, β̂=0.") and isinstance(t, float)
+    bank2.reset()
+    assert bank2.events == [] and np.all(bank2.fault_class == 0)
+
+
+def test_gains_validation():
+    with pytest.raises(ValueError, match=r"observer.gains.S.*\[1, 2\]"):
+        EKFBankGains(S=0.9)
+    with pytest.raises(ValueError, match="beta_gain < beta_fail"):
+        EKFBankGains(beta_gain=0.5, beta_fail=0.4)
+    with pytest.raises(ValueError, match="unknown key"):
+        EKFBankGains.from_dict({"S": 1.04, "Q": 1})
+    assert EKFBankGains.from_dict({"r_acc": [1e-3, 1e-3, 1e-3]}).r_acc == (1e-3, 1e-3, 1e-3)
+    with pytest.raises(ValueError, match="dt must be > 0"):
+        EKFBank(hex_params(), EKFBankGains(), 0.0)
+
+
+def test_bank_step_cost_is_reported():
+    """Not a speed gate (machines differ); prints µs per bank step for the report."""
+    P = hex_params()
+    bank = EKFBank(P, EKFBankGains(), 0.002)
+    fly(P, bank, step_gain(2, 0.7, 0.1), 0.3)
+    meas = Measurement(omega_b=np.array([0.01, -0.02, 0.0]), acc_b=np.array([0.0, 0.0, 9.8]))
+    u = np.array(P.hover_ctrl)
+    n = 2000
+    t0 = time.perf_counter()
+    for k in range(n):
+        bank.step(1.0 + k * 0.002, meas, u)
+    us = (time.perf_counter() - t0) / n * 1e6
+    print(f"EKFBank.step: {us:.1f} µs per step (hex, 6 filters)")
+    assert us < 5000.0

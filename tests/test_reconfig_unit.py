@@ -1,0 +1,285 @@
+"""Unit tests of seed 001's reconfiguring allocation and backstepping SMC (no MuJoCo).
+
+The analytic plant, airframes and sensor noise are those of ``test_observer_unit.py`` (gyro
+σ = 0.005 rad/s, accelerometer σ = 0.05 m/s², 2 kHz rigid-body integration, 500 Hz control).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_observer_unit import AnalyticPlant, hex_params, quad_params
+
+from controllers.backstepping import BacksteppingSMC, BacksteppingSMCGains
+from controllers.base import Controller, ControllerContext
+from controllers.observers.base import ObserverBank
+from controllers.observers.ekf_bank import EKFBank, EKFBankGains
+from controllers.reconfig import ReconfigAllocator, stability_criterion
+from controllers.registry import controller_class, observer_class
+from uav_mj.rotations import rpy_to_quat
+from uav_mj.types import Diagnosis, ReferenceSample
+
+pytestmark = pytest.mark.unit
+
+DT = 0.002
+
+
+def _wrenches(params, rng, n=20):
+    """Feasible-looking wrenches around hover: thrust ±20 %, torques ±10 % of the arm torque."""
+    mg = params.mass * params.gravity
+    tau = 0.1 * mg * np.abs(params.rotor_pos_b[:, 0]).max() / params.nu
+    for _ in range(n):
+        yield np.array([mg * (1 + 0.2 * rng.uniform(-1, 1)),
+                        *(tau * rng.uniform(-1, 1, 3))])
+
+
+# ----------------------------------------------------------------------------------------------
+# Allocation
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("make", [hex_params, quad_params])
+@pytest.mark.parametrize("weighting", ["scaled", "paper"])
+def test_healthy_allocation_reproduces_the_wrench(make, weighting):
+    P = make()
+    al = ReconfigAllocator(P, weighting=weighting)
+    assert al.mode == "nominal"
+    for w in _wrenches(P, np.random.default_rng(0)):
+        u = al.allocate(w)
+        assert al.xi_hat == 0.0  # nothing saturated
+        np.testing.assert_allclose(P.B4 @ u, w, rtol=0, atol=1e-9 * w[0])
+
+
+@pytest.mark.parametrize("weighting", ["scaled", "paper"])
+@pytest.mark.parametrize("i", range(6))
+def test_gain_fault_allocation_achieves_the_command_with_true_gains(weighting, i):
+    """Eq. 22: with rotor i at 0.7 (estimated exactly), B4 diag(g) u equals the demand."""
+    P = hex_params()
+    g = np.ones(6)
+    g[i] = 0.7
+    al = ReconfigAllocator(P, weighting=weighting)
+    al.set_gains(g)
+    assert al.mode == "gain_fault"
+    for w in _wrenches(P, np.random.default_rng(i)):
+        u = al.allocate(w)
+        np.testing.assert_allclose(P.B4 @ (g * u), w, rtol=0, atol=1e-9 * w[0])
+        # the nominal-gain allocation would miss it
+        assert np.linalg.norm(P.B4 @ (g * (np.linalg.pinv(P.B4) @ w)) - w) > 0.1
+    # the two weightings differ in how they load the weak rotor
+    u_scaled = ReconfigAllocator(P, "scaled")
+    u_scaled.set_gains(g)
+    u_paper = ReconfigAllocator(P, "paper")
+    u_paper.set_gains(g)
+    w = np.array([P.mass * P.gravity, 0, 0, 0])
+    assert u_scaled.allocate(w)[i] < u_paper.allocate(w)[i]
+
+
+def test_rotor1_failure_leaves_rotor4_at_zero_and_drops_yaw():
+    P = hex_params()
+    mg = P.mass * P.gravity
+    # eq. 25: the 4×5 solution at hover gives rotor 4 (opposite rotor 1) zero thrust
+    act = [1, 2, 3, 4, 5]
+    u45 = np.linalg.pinv(P.B4[:, act]) @ np.array([mg, 0, 0, 0])
+    assert abs(u45[2]) < 1e-9 * mg
+    np.testing.assert_allclose(np.delete(u45, 2), mg / (4 * math.cos(math.radians(10))),
+                               rtol=1e-9)
+    # ... and rotor 4's thrust is linear in the yaw demand: one sign of yaw makes it negative
+    pinv45 = np.linalg.pinv(P.B4[:, act])
+    u4_plus = (pinv45 @ np.array([mg, 0, 0, 0.3]))[2]
+    u4_minus = (pinv45 @ np.array([mg, 0, 0, -0.3]))[2]
+    assert min(u4_plus, u4_minus) < -0.1 and math.isclose(u4_plus, -u4_minus)
+
+    al = ReconfigAllocator(P)
+    dropped = al.fail(0)
+    assert dropped and al.mode == "yaw_dropped" and al.failed == [0]
+    assert math.isclose(al.frame_angle, math.radians(-30.0))
+    rng = np.random.default_rng(5)
+    for w in _wrenches(P, rng):
+        u = al.allocate(w)
+        assert u[0] == 0.0
+        ach = P.B4 @ u
+        np.testing.assert_allclose(ach[:3], w[:3], rtol=0, atol=1e-9 * mg)  # Fz, τx, τy exact
+    # eq. 27: in the failed-arm frame the roll/pitch rows have the paper's B̄₃ₓ₅ pattern
+    l_cg = 0.45 * math.cos(math.radians(10))
+    rows = (al.rotation() @ P.B4[1:3])[:, act] / l_cg
+    s3 = math.sqrt(3) / 2
+    np.testing.assert_allclose(rows[0], [-s3, -s3, 0, s3, s3], atol=0.01)
+    np.testing.assert_allclose(rows[1], [-0.5, 0.5, 1.0, 0.5, -0.5], atol=0.01)
+    # the frame rotation is orthogonal: same minimum-norm solution as the unrotated rows
+    w = next(_wrenches(P, rng))
+    u_unrot = np.linalg.pinv(P.B4[:3, act]) @ w[:3]
+    np.testing.assert_allclose(al.allocate(w)[act], u_unrot, atol=1e-9 * mg)
+
+
+def test_quad_failure_drops_yaw():
+    P = quad_params()
+    al = ReconfigAllocator(P)
+    assert al.fail(2)  # three rotors cannot hold four rows
+    assert al.mode == "yaw_dropped" and math.isclose(abs(al.frame_angle), math.pi)
+
+
+def test_saturation_equivalent_gain_eq23():
+    P = hex_params()
+    al = ReconfigAllocator(P, weighting="paper")
+    g = np.ones(6)
+    g[0] = 0.4
+    al.set_gains(g)
+    u = al.allocate(np.array([P.mass * P.gravity, 0, 0, 0]))
+    # eq. 22 as printed asks rotor 1 for 12.45/0.4 = 31 N > 25 N: it saturates
+    assert u[0] == P.ctrl_max[0] and al.u_cmd[0] > P.ctrl_max[0]
+    assert math.isclose(al.equiv_gain[0], 0.4 * P.ctrl_max[0] / al.u_cmd[0])
+    assert math.isclose(al.xi_hat, 1 - P.ctrl_max[0] / al.u_cmd[0])
+    np.testing.assert_allclose(al.equiv_gain[1:], 1.0)
+
+
+def test_eq24_criterion_function():
+    B = np.diag([2.0, 2.0, 0.5])
+    assert stability_criterion(B, 0.0, 0.1, 100.0)[0]  # no mismatch: always satisfied
+    ok, lhs, rhs = stability_criterion(B, 0.5, 1.0, 1.0)
+    assert not ok and math.isclose(rhs, 4.0 * 0.5 * 1.0) and lhs == 1.0
+
+
+# ----------------------------------------------------------------------------------------------
+# Closed loop on the analytic plant
+# ----------------------------------------------------------------------------------------------
+
+
+def _fly(P, T, gain_fn=None, diag_fn=None, bank=None, quat0=None, gains=None, ref=None, seed=0):
+    plant = AnalyticPlant(P, dt_ctrl=DT, gain_fn=gain_fn, seed=seed, quat0=quat0)
+    ctrl = BacksteppingSMC(ControllerContext(params=P, dt=DT), gains or BacksteppingSMCGains())
+    ref = ref or ReferenceSample()
+    u = np.array(P.hover_ctrl)
+    meas = plant.meas
+    rows = []
+    for k in range(round(T / DT)):
+        t = k * DT
+        diag = bank.step(t, meas, u) if bank is not None else (diag_fn(t) if diag_fn else None)
+        u = ctrl.compute(t, meas, ref, diag)
+        rows.append((t, *meas.euler_rpy, *meas.pos_w))
+        meas = plant.step(u)
+    return np.array(rows), ctrl
+
+
+@pytest.mark.parametrize("make", [hex_params, quad_params])
+def test_backstepping_smc_stabilises_hover(make):
+    P = make()
+    L, ctrl = _fly(P, 3.0, quat0=rpy_to_quat(0.1, -0.1, 0.5))
+    last = L[L[:, 0] > 2.5]
+    assert np.abs(last[:, 4:7]).max() < 0.05, "hover within 5 cm"
+    assert np.degrees(np.abs(last[:, 1:3])).max() < 1.0
+    assert np.degrees(np.abs(last[:, 3])).max() < 2.0
+    assert ctrl.alloc.mode == "nominal" and ctrl.events == []
+    assert ctrl.telemetry.shape == (len(ctrl.telemetry_names),)
+
+
+def _failure_at(rotor, t0, nu=6):
+    def gains(t):
+        g = np.ones(nu)
+        if t >= t0:
+            g[rotor] = 0.0
+        return g
+
+    return gains
+
+
+def test_one_rotor_failed_roll_pitch_bounded_with_yaw_dropped():
+    """Rotor 1 fails at 1.0 s, reported failed 50 ms later: |φ|, |θ| < 8°, position < 0.3 m."""
+    P = hex_params()
+
+    def diag(t):
+        g, c = np.ones(6), np.zeros(6, dtype=int)
+        if t >= 1.05:
+            g[0], c[0] = 0.0, 2
+        return Diagnosis(g, c, 0 if t >= 1.05 else -1)
+
+    L, ctrl = _fly(P, 4.0, gain_fn=_failure_at(0, 1.0), diag_fn=diag)
+    after = L[L[:, 0] >= 1.0]
+    assert ctrl.alloc.mode == "yaw_dropped"
+    assert np.degrees(np.abs(after[:, 1:3])).max() < 8.0  # 3.4° measured
+    assert np.abs(after[:, 4:7]).max() < 0.3
+    # yaw is free: the craft spins up (no yaw torque balance without rotor 4 at zero)
+    assert abs(np.unwrap(after[:, 3])[-1] - after[0, 3]) > 1.0
+    assert ctrl.events[0][1] == "rotor1 removed (failure); yaw dropped"
+
+
+def test_eq24_switches_a_too_severe_gain_fault_off():
+    """ĝ1 = 0.2 (gain-fault class): the allocation saturates, eq. 24 fails → rotor 1 off."""
+    P = hex_params()
+    g1 = 0.2
+
+    def gains(t):
+        g = np.ones(6)
+        g[0] = g1
+        return g
+
+    def diag(t):
+        g, c = np.ones(6), np.zeros(6, dtype=int)
+        g[0], c[0] = g1, 1
+        return Diagnosis(g, c, 0)
+
+    L, ctrl = _fly(P, 1.5, gain_fn=gains, diag_fn=diag, quat0=rpy_to_quat(0.05, 0.0, 0.0))
+    texts = [e[1] for e in ctrl.events]
+    assert any(t.startswith("rotor1 switched off (eq. 24 failed") for t in texts)
+    assert ctrl.alloc.failed == [0] and ctrl.alloc.mode == "yaw_dropped"
+    assert np.degrees(np.abs(L[L[:, 0] > 1.0, 1:3])).max() < 10.0
+
+    # a mild gain fault (ĝ1 = 0.7) is accommodated by re-allocation, never switched off
+    g1 = 0.7
+    L, ctrl = _fly(P, 3.0, gain_fn=gains, diag_fn=diag, quat0=rpy_to_quat(0.05, 0.0, 0.0))
+    assert ctrl.events == [] and ctrl.alloc.mode == "gain_fault"
+    # the uneven thrusts leave a lateral tilt force that the position integral removes slowly
+    assert np.abs(L[L[:, 0] > 2.5, 4:7]).max() < 0.05
+
+
+def test_closed_loop_with_bank_rotor5_failure():
+    """Bank in the loop (seed 001 Fig. 10 analogue): rotor 5 fails at 1 s."""
+    P = hex_params()
+    bank = EKFBank(P, EKFBankGains(), DT)
+    L, ctrl = _fly(P, 3.0, gain_fn=_failure_at(4, 1.0), bank=bank)
+    assert [e[1].split(",")[0] for e in bank.events] == ["rotor5: failure"]
+    assert bank.events[0][0] - 1.0 < 0.3
+    assert ctrl.alloc.mode == "yaw_dropped" and ctrl.alloc.failed == [4]
+    after = L[L[:, 0] >= 1.0]
+    assert np.degrees(np.abs(after[:, 1:3])).max() < 20.0  # 10.5° measured (paper: 12°)
+    assert np.degrees(np.abs(L[L[:, 0] > 2.5, 1:3])).max() < 5.0
+    assert np.abs(after[:, 6]).max() < 0.5
+
+
+def test_reconfigure_false_ignores_the_diagnosis():
+    P = hex_params()
+    ctrl = BacksteppingSMC(ControllerContext(params=P, dt=DT),
+                           BacksteppingSMCGains(reconfigure=False))
+    plant = AnalyticPlant(P, noise=False)
+    g, c = np.ones(6), np.zeros(6, dtype=int)
+    g[2], c[2] = 0.5, 1
+    u = ctrl.compute(0.0, plant.meas, ReferenceSample(), Diagnosis(g, c, 2))
+    assert ctrl.alloc.mode == "nominal"
+    u0 = BacksteppingSMC(ControllerContext(params=P, dt=DT)).compute(
+        0.0, plant.meas, ReferenceSample(), None)
+    np.testing.assert_allclose(u, u0)
+
+
+def test_registry_protocols_and_errors():
+    assert controller_class("backstepping_smc") is BacksteppingSMC
+    assert observer_class("ekf_bank") is EKFBank
+    P = hex_params()
+    assert isinstance(EKFBank(P, EKFBankGains(), DT), ObserverBank)
+    assert isinstance(BacksteppingSMC(ControllerContext(params=P, dt=DT)), Controller)
+    assert BacksteppingSMC.output == "actuators" and EKFBank.name == "ekf_bank"
+    with pytest.raises(ValueError, match="weighting must be"):
+        ReconfigAllocator(hex_params(), weighting="ls")
+    with pytest.raises(ValueError, match="unknown key"):
+        BacksteppingSMCGains.from_dict({"kp": 1})
+    with pytest.raises(ValueError, match="max_tilt"):
+        BacksteppingSMCGains(max_tilt=2.0)
+    al = ReconfigAllocator(hex_params())
+    with pytest.raises(ValueError, match="rotor index"):
+        al.fail(6)
+    with pytest.raises(ValueError, match="shape"):
+        al.set_gains(np.ones(4))

@@ -45,9 +45,11 @@ Gain = float | tuple[float, float, float]
 
 @dataclass(frozen=True)
 class FTSMCGains:
-    """Gains of :class:`FTSMC` (the paper gives none; these are ours, tuned on the analytic
-    Pixhawk model of ``tests/test_smc_unit.py``: the S002 step settles within 5 cm in 1.5 s with
-    a 0.25 N·m peak torque; to be re-tuned in MuJoCo).
+    """Gains of :class:`FTSMC` (the paper gives none; these defaults are ours, tuned on the
+    analytic Pixhawk model of ``tests/test_smc_unit.py``: the S002 step settles within 5 cm in
+    1.5 s with a 0.25 N·m peak torque). The set tuned in MuJoCo for the S002 step (larger D
+    sized for a 30 % rotor loss, separate yaw gains) is in ``scenarios/s002_step.toml``; how and
+    why: ``docs/seed002.md``.
 
     Each ``*_pos`` gain is one float for x, y, z or three (x, y, z); each ``*_att`` gain one
     float or three (roll, pitch, yaw). Names follow seed 002 eqs. 13, 19, 27, 29.

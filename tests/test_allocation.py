@@ -61,3 +61,32 @@ def test_wrench_benchmark_allocation_is_the_identity():
     a = PseudoInverseAllocator(p.B4, p.ctrl_min, p.ctrl_max)
     w = np.array([19.62, 0.5, -0.4, 0.3])
     np.testing.assert_allclose(a.allocate(w), w, atol=1e-12)
+
+
+def _reference_allocate(a: PseudoInverseAllocator, w: np.ndarray) -> np.ndarray:
+    """The allocator's rule in plain NumPy: yaw scaled back first, then a clip."""
+    w = w - a.B @ a.bias
+    u0 = a.P[:, :3] @ w[:3]
+    uy = a.P[:, 3] * w[3]
+    lam = 1.0
+    for j in range(a.nu):
+        u = u0[j] + uy[j]
+        if u > a.u_max[j] and uy[j] > 0:
+            lam = min(lam, max(0.0, (a.u_max[j] - u0[j]) / uy[j]))
+        elif u < a.u_min[j] and uy[j] < 0:
+            lam = min(lam, max(0.0, (a.u_min[j] - u0[j]) / uy[j]))
+    u = np.clip(u0 + lam * uy, a.u_min, a.u_max)
+    u[~a.active] = 0.0
+    return u
+
+
+def test_float_hot_path_equals_the_numpy_rule_on_random_wrenches():
+    rng = np.random.default_rng(1)
+    for name in ("pixhawk_quad", "tilted_hex"):
+        p = _params(name)
+        a = PseudoInverseAllocator(p.B4, p.ctrl_min, p.ctrl_max)
+        a.set_effectiveness(rng.uniform(0.5, 1.0, p.nu), rng.uniform(-0.2, 0.2, p.nu))
+        scale = np.array([p.weight, 0.3, 0.3, 0.2]) * (1 if name == "pixhawk_quad" else 20)
+        for _ in range(500):
+            w = rng.uniform(-1, 1, 4) * scale + np.array([p.weight, 0, 0, 0])
+            np.testing.assert_allclose(a.allocate(w), _reference_allocate(a, w), atol=1e-12)

@@ -66,24 +66,42 @@ class PseudoInverseAllocator:
         self._Py = P[:, 3].copy()
         self._P_noyaw = P.copy()
         self._P_noyaw[:, 3] = 0.0
+        # float copies for the hot path
+        self._P_rows = P[:, :3].tolist()
+        self._Py_list = self._Py.tolist()
+        self._Bb_list = self._Bb.tolist()
+        self._has_bias = bool(self.bias.any())
+        self._lo = self.u_min.tolist()
+        self._hi = self.u_max.tolist()
+        self._active_list = self.active.tolist()
 
     # --- hot path ------------------------------------------------------------------------
     def allocate(self, wrench: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Actuator commands (nu,) realising ``wrench`` as closely as the limits allow."""
-        w = wrench - self._Bb if self.bias.any() else wrench
-        u0 = self._P_noyaw @ w
-        uy = self._Py * w[3]
-        u = u0 + uy
-        lo, hi = self.u_min, self.u_max
-        if (u < lo).any() or (u > hi).any():
-            # largest yaw fraction λ ∈ [0, 1] that keeps u0 + λ·uy inside the box
-            lam = 1.0
-            for j in range(self.nu):
-                if uy[j] > 0 and u[j] > hi[j]:
-                    lam = min(lam, max(0.0, (hi[j] - u0[j]) / uy[j]))
-                elif uy[j] < 0 and u[j] < lo[j]:
-                    lam = min(lam, max(0.0, (lo[j] - u0[j]) / uy[j]))
-            u = u0 + lam * uy
-        u = np.clip(u, lo, hi, out=out)
-        u[~self.active] = 0.0
-        return u
+        """Actuator commands (nu,) realising ``wrench`` as closely as the limits allow.
+
+        Written on Python floats: for nu ≤ 6 a hand-rolled 4-column product is ~10× cheaper
+        than the NumPy calls it replaces (this runs every control step).
+        """
+        w0, w1, w2, w3 = wrench.tolist()
+        if self._has_bias:
+            b = self._Bb_list
+            w0, w1, w2, w3 = w0 - b[0], w1 - b[1], w2 - b[2], w3 - b[3]
+        lo, hi = self._lo, self._hi
+        u0 = [r[0] * w0 + r[1] * w1 + r[2] * w2 for r in self._P_rows]
+        uy = [py * w3 for py in self._Py_list]
+        lam = 1.0
+        for j in range(self.nu):
+            u = u0[j] + uy[j]
+            if u > hi[j] and uy[j] > 0.0:
+                lam = min(lam, max(0.0, (hi[j] - u0[j]) / uy[j]))
+            elif u < lo[j] and uy[j] < 0.0:
+                lam = min(lam, max(0.0, (lo[j] - u0[j]) / uy[j]))
+        res = [0.0] * self.nu
+        for j in range(self.nu):
+            if self._active_list[j]:
+                u = u0[j] + lam * uy[j]
+                res[j] = hi[j] if u > hi[j] else (lo[j] if u < lo[j] else u)
+        if out is None:
+            return np.array(res)
+        out[:] = res
+        return out

@@ -105,52 +105,68 @@ class SensorSuite:
         self._std = {k: getattr(spec, k).std3() for k in SENSOR_NAMES}
         self._bias = {k: tuple(getattr(spec, k).bias) for k in SENSOR_NAMES}
         self.noisy = any(any(v) for v in self._std.values())
-        self.meas = Measurement()
-        self._held = {
-            "gyro": [0.0] * 3,
-            "accelerometer": [0.0] * 3,
-            "attitude": [1.0, 0.0, 0.0, 0.0],
-            "position": [0.0] * 3,
-            "velocity": [0.0] * 3,
-        }
+        # One buffer holds every held (sampled) value; the Measurement's arrays are views of
+        # it, so a read writes each number once and the controller reads it in place.
+        # Layout: gyro 0:3, accelerometer 3:6, position 6:9, velocity 9:12, quat 12:16,
+        # euler 16:19. Noise rows have 15 columns: the 12 vector values, then 3 for attitude.
+        self._vec = ("gyro", "accelerometer", "position", "velocity")
+        self._buf = np.zeros(19)
+        self._buf[12] = 1.0
+        b = self._buf
+        self.meas = Measurement(
+            omega_b=b[0:3], acc_b=b[3:6], pos_w=b[6:9], vel_w=b[9:12], quat_wxyz=b[12:16],
+            euler_rpy=b[16:19],
+        )
+        self._idx = np.array([self._adr[k] + i for k in self._vec for i in range(3)])
+        self._qadr = self._adr["attitude"]
+        self._bias12 = np.array([v for k in self._vec for v in self._bias[k]], dtype=float)
+        self._std12 = np.array([v for k in self._vec for v in self._std[k]], dtype=float)
+        self._tmp = np.zeros(12)
+        every = [self._every[k] for k in self._vec for _ in range(3)]
+        self._uniform = len(set(every)) == 1 and every[0] == 1
+        # due masks over one period of all the sensor rates (sample and hold)
+        period = int(np.lcm.reduce([*every, self._every["attitude"]]))
+        self._period = period
+        self._masks = [np.array([k % e == 0 for e in every]) for k in range(period)]
         self._noise = np.empty((0, 15))
+        self._noise_list: list[list[float]] = []
         self._k = 0
 
     def reset(self) -> None:
         self._rng.bit_generator.state = self._seed_state
         self._noise = np.empty((0, 15))
+        self._noise_list = []
         self._k = 0
+        self._buf[:] = 0.0
+        self._buf[12] = 1.0
 
     def read(self, t: float, step: int) -> Measurement:
         """Sample the sensors due at physics step ``step`` and return the measurement."""
-        sd = self.data.sensordata.tolist()
+        sd = self.data.sensordata
+        n = None
         if self.noisy:
             if self._k >= len(self._noise):
                 self._noise = self._rng.standard_normal((self.BLOCK, 15))
                 self._noise_list = self._noise.tolist()
+                # scaled once per block: the same products the per-read form would compute
+                self._scaled = self._std12 * self._noise[:, :12]
                 self._k = 0
-            n = self._noise_list[self._k]
+            row = self._k
+            n = self._noise_list[row]
             self._k += 1
+        tmp = self._tmp
+        np.take(sd, self._idx, out=tmp)
+        tmp += self._bias12
+        if n is not None:
+            tmp += self._scaled[row]
+        buf = self._buf
+        if self._uniform:
+            buf[0:12] = tmp
         else:
-            n = None
-        for j, key in enumerate(("gyro", "accelerometer", "position", "velocity")):
-            if step % self._every[key]:
-                continue
-            a = self._adr[key]
-            s = self._std[key]
-            b = self._bias[key]
-            h = self._held[key]
-            o = 3 * j
-            if n is None:
-                h[0], h[1], h[2] = sd[a] + b[0], sd[a + 1] + b[1], sd[a + 2] + b[2]
-            else:
-                h[0] = sd[a] + b[0] + s[0] * n[o]
-                h[1] = sd[a + 1] + b[1] + s[1] * n[o + 1]
-                h[2] = sd[a + 2] + b[2] + s[2] * n[o + 2]
+            np.copyto(buf[0:12], tmp, where=self._masks[step % self._period])
         if step % self._every["attitude"] == 0:
-            a = self._adr["attitude"]
-            q = self._held["attitude"]
-            w, x, y, z = sd[a], sd[a + 1], sd[a + 2], sd[a + 3]
+            a = self._qadr
+            w, x, y, z = sd[a : a + 4].tolist()
             s = self._std["attitude"]
             b = self._bias["attitude"]
             if n is not None or any(b):
@@ -168,14 +184,6 @@ class SensorSuite:
                         w * ey - x * ez + y * ew + z * ex,
                         w * ez + x * ey - y * ex + z * ew,
                     )
-            q[0], q[1], q[2], q[3] = w, x, y, z
-        m = self.meas
-        m.t = t
-        h = self._held
-        m.omega_b[:] = h["gyro"]
-        m.acc_b[:] = h["accelerometer"]
-        m.pos_w[:] = h["position"]
-        m.vel_w[:] = h["velocity"]
-        m.quat_wxyz[:] = h["attitude"]
-        m.euler_rpy[:] = quat_to_rpy(h["attitude"])
-        return m
+            buf[12:19] = (w, x, y, z, *quat_to_rpy((w, x, y, z)))
+        self.meas.t = t
+        return self.meas

@@ -90,3 +90,13 @@ def test_float_hot_path_equals_the_numpy_rule_on_random_wrenches():
         for _ in range(500):
             w = rng.uniform(-1, 1, 4) * scale + np.array([p.weight, 0, 0, 0])
             np.testing.assert_allclose(a.allocate(w), _reference_allocate(a, w), atol=1e-12)
+
+
+def test_a_changing_bias_is_compensated_every_step():
+    p = _params("pixhawk_quad")
+    a = PseudoInverseAllocator(p.B4, p.ctrl_min, p.ctrl_max)
+    w = np.array([p.weight, 0.01, 0.0, 0.0])
+    for b in (0.1, -0.2, 0.3):
+        bias = np.array([b, 0.0, 0.0, 0.0])
+        a.set_effectiveness(np.ones(4), bias)
+        np.testing.assert_allclose(p.B4 @ (a.allocate(w) + bias), w, atol=1e-12)

@@ -37,10 +37,11 @@ class PseudoInverseAllocator:
     def set_effectiveness(self, gain: np.ndarray, bias: np.ndarray | None = None) -> None:
         """Believed actuator effectiveness (1 − ρ̂) and bias; rebuilds only on change."""
         gain = np.asarray(gain, dtype=float)
-        changed = not np.array_equal(gain, self.gain)
         if bias is not None and not np.array_equal(bias, self.bias):
+            # a time-varying bias (sine faults) changes every step: refresh B b, not the inverse
             self.bias = np.array(bias, dtype=float)
-        if changed:
+            self._set_bias_terms()
+        if not np.array_equal(gain, self.gain):
             self.gain = gain.copy()
             self._rebuild()
 
@@ -61,7 +62,6 @@ class PseudoInverseAllocator:
         P = np.zeros((self.nu, 4))
         P[:, rows] = np.linalg.pinv(Be[rows])
         self.P = P
-        self._Bb = self.B @ self.bias
         # the yaw column alone, to scale yaw back on saturation
         self._Py = P[:, 3].copy()
         self._P_noyaw = P.copy()
@@ -69,11 +69,15 @@ class PseudoInverseAllocator:
         # float copies for the hot path
         self._P_rows = P[:, :3].tolist()
         self._Py_list = self._Py.tolist()
-        self._Bb_list = self._Bb.tolist()
-        self._has_bias = bool(self.bias.any())
+        self._set_bias_terms()
         self._lo = self.u_min.tolist()
         self._hi = self.u_max.tolist()
         self._active_list = self.active.tolist()
+
+    def _set_bias_terms(self) -> None:
+        self._Bb = self.B @ self.bias
+        self._Bb_list = self._Bb.tolist()
+        self._has_bias = bool(self.bias.any())
 
     # --- hot path ------------------------------------------------------------------------
     def allocate(self, wrench: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:

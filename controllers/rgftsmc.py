@@ -116,6 +116,46 @@ class RGFTSMCGains:
     deriv_tau: float = field(default=0.02, metadata=rng(gt=0))
 
 
+def reaching_time(
+    s0: float, b: float, k: float, eta: float, switching: str = "theta", width: float = 0.015
+) -> float:
+    """Time for the reaching law ``ṡ = −k s − η w(s)`` (seed 000 eq. 11 with sgn replaced by w,
+    eqs. 29–30) to bring |s| from |s0| down to ``b`` ≥ 0; 0 if |s0| ≤ b. Exact, closed form:
+
+    * ``"sgn"``: ``(1/k) ln((k|s0| + η)/(k b + η))`` (b = 0: eq. 11's finite reaching time);
+    * ``"theta"`` (Θ = s/(|s| + τ), width = τ): with ``c = kτ + η``,
+      ``(τ/c) ln(|s0|/b) + η/(c k) · ln((k|s0| + c)/(k b + c))`` (partial fractions of
+      ``(s + τ)/(s (k s + c))``); infinite for b = 0: Θ is linear near 0, so s only decays
+      exponentially inside |s| ≲ τ — with Θ the surface is reached to a band, not exactly;
+    * ``"sat"`` (width = Δ): ``(1/k) ln((k|s0| + η)/(k max(b, Δ) + η))`` outside the layer, then
+      ``ln(min(|s0|, Δ)/b)/(k + η/Δ)`` inside it.
+
+    Any extra dissipation (the D, F terms of eq. 12 against a smaller true disturbance) makes it
+    an upper bound; k > 0, η ≥ 0.
+    """
+    a = abs(s0)
+    if a <= b:
+        return 0.0
+    if switching == "sgn":
+        return math.log((k * a + eta) / (k * b + eta)) / k
+    if b <= 0.0:
+        return math.inf
+    if switching == "theta":
+        c = k * width + eta
+        return width / c * math.log(a / b) + eta / (c * k) * math.log((k * a + c) / (k * b + c))
+    if switching == "sat":
+        t = 0.0
+        if a > width:
+            s1 = max(b, width)
+            t += math.log((k * a + eta) / (k * s1 + eta)) / k
+            a = s1
+        if a > b:
+            t += math.log(a / b) / (k + eta / width)
+        return t
+    raise ConfigError(f"unknown switching function {switching!r}; expected theta, sat or sgn",
+                      key="switching")
+
+
 def _check_exponent(m: int, n: int, key: str) -> float:
     if int(m) != m or int(n) != n or not 0 < n < m:
         raise ConfigError(
@@ -132,10 +172,11 @@ class RGFTSMC(CascadeBase):
 
     * ``"oracle"``: ``ctx.oracle(t) -> (gain (nu,), bias (nu,), dist (4,))`` every step.
       Channel bias ``f = B4 @ bias`` (N, N·m), channel disturbance ``d = dist`` (m/s², rad/s²).
-      Wrench airframe (actuators = channels): ``ρ_j = 1 − gain_j``. Rotor airframe: ``ρ = 0``
-      (the simulation's fault-aware allocator handles rotor gains). Thrust: ``f1`` and ``d1``
-      compensated exactly as eq. 36 does. Attitude: eq. 12's ``α_j F_j`` and ``D_j`` are
-      ``max(|f_j(t)|, bounds.F_j)`` and ``max(|d_j(t)|, bounds.D_j)``.
+      Wrench airframe (actuators = channels): ``ρ_j = 1 − gain_j``; thrust: ``f1`` and ``d1``
+      compensated exactly as eq. 36 does; attitude: eq. 12's ``α_j F_j`` and ``D_j`` are
+      ``max(|f_j(t)|, bounds.F_j)`` and ``max(|d_j(t)|, bounds.D_j)``. Rotor airframe: the
+      simulation's fault-aware allocator realises the wrench with the true rotor gains and
+      biases, so here ``ρ = 0``, ``f1 = 0`` and ``F = bounds.F``; ``d1`` exact, ``D`` as above.
     * ``"bounds"``: ``ρ = 0``; ``F = ctx.bounds.F``, ``D = ctx.bounds.D`` (Assumption 2); on
       thrust the robust term ``(D1 + F1/m) w(s_z)`` replaces eq. 36's exact ``−α1 f1 − d1``.
     * ``"estimated"``: as ``"bounds"``, and, when ``diag`` is given on the wrench airframe,
@@ -226,13 +267,16 @@ class RGFTSMC(CascadeBase):
             gain, bias, dist = self.ctx.oracle(t)  # type: ignore[misc]
             fb = (self._B4 @ np.asarray(bias, dtype=float)).tolist()
             d = np.asarray(dist, dtype=float).tolist()
+            D = tuple(max(abs(d[j]), self.D0[j]) for j in range(4))
             if self.channel_faults:
                 rho = tuple(min(max(1.0 - float(v), 0.0), rmax) for v in gain)
-            else:
-                rho = (0.0,) * 4
-            F = tuple(max(abs(fb[j]), self.F0[j]) for j in range(4))
-            D = tuple(max(abs(d[j]), self.D0[j]) for j in range(4))
-            return rho, F, D, fb[0], d[0]
+                F = tuple(max(abs(fb[j]), self.F0[j]) for j in range(4))
+                return rho, F, D, fb[0], d[0]
+            # Rotor airframe: the simulation's fault-aware allocator solves B diag(1 − ρ) u =
+            # w − B·bias with the true gains and biases, so the wrench this law returns is
+            # delivered as is; compensating f1 here too would remove the thrust bias twice
+            # (measured on S000-quad: a 0.17 m steady z error). The bounds stay as robustness.
+            return (0.0,) * 4, self.F0, D, 0.0, d[0]
         if kn == "estimated" and diag is not None and self.channel_faults:
             rho = tuple(min(max(1.0 - float(v), 0.0), rmax) for v in diag.est_gain.tolist())
             return rho, self.F0, self.D0, 0.0, 0.0

@@ -436,6 +436,117 @@ def test_ftsmc_channel_lyapunov_decrease_and_eq25_reaching_time():
     assert abs(x - math.sin(t)) < 0.02  # inside the layer the error stays small
 
 
+@pytest.mark.parametrize("p, q, eps", [(5, 3, 0.03), (7, 5, 0.01), (15, 13, 1e-3)])
+def test_nonsingular_gains_are_eq27_and_ftsmc_uses_them(p, q, eps):
+    """k3 = (2 − q/p) ε^{q/p−1}, k4 = (q/p − 1) ε^{q/p−2}, as printed in seed 002 eq. 27."""
+    a = q / p
+    k3, k4 = nonsingular_gains(a, eps)
+    assert k3 == pytest.approx((2 - q / p) * eps ** (q / p - 1), rel=1e-14)
+    assert k4 == pytest.approx((q / p - 1) * eps ** (q / p - 2), rel=1e-14)
+    c = FTSMC(ctx_for(make_params("pixhawk")),
+              FTSMCGains(p_att=p, q_att=q, epsilon_att=eps, p_pos=p, q_pos=q, epsilon_pos=eps))
+    for ch in c.channels:
+        assert (ch.power, ch.k3, ch.k4) == (a, k3, k4)
+
+
+@pytest.mark.parametrize("switching", ["sgn", "sat"])
+def test_ftsmc_law_cancels_the_surface_derivative_with_q_over_p(switching):
+    """Eq. 19 with L = f + [α + β (q/p) e^{q/p−1}] ė − ẍ_d (SPEC §4.1): on the exact model
+    ``ë = f + b u − ẍ_d`` the closed loop is exactly the reaching law
+    ``ṡ = −k1 s − (D + k2|s|^r) w(s)``, for e inside and outside the non-singular region.
+
+    ṡ is computed here from eqs. 26–27 independently of the code (h' written out). The law as
+    printed in eqs. 14/17 (no q/p factor, ė^{q/p−1}) would leave β (q/p − 1)|e|^{q/p−1} ė on
+    |e| ≥ ε: checked to be non-zero, so the test does tell the two apart.
+    """
+    P = make_params("pixhawk")
+    c = FTSMC(ctx_for(P), FTSMCGains(switching=switching))
+    ch = c.channels[4]  # pitch: b = 1/Iyy
+    g = c.gains
+    a, eps, al, be = ch.power, ch.eps, ch.alpha, ch.beta
+    k1, k2, r, D = ch.k, ch.k_pow, ch.r, 1.0
+    b = 1.0 / P.inertia[1, 1]
+    k3 = (2 - a) * eps ** (a - 1)
+    k4 = (a - 1) * eps ** (a - 2)
+    rng = np.random.default_rng(2)
+    checked_outer = 0
+    for _ in range(400):
+        e = float(rng.choice([-1, 1]) * 10 ** rng.uniform(-5, 0))
+        de, acc_d, f = (float(v) for v in rng.normal(0.0, [2.0, 3.0, 5.0]))
+        u = ch.law(e, de, acc_d, f, b, D)
+        if abs(e) >= eps:
+            h, dh = math.copysign(abs(e) ** a, e), a * abs(e) ** (a - 1)
+        else:
+            h, dh = k3 * e + k4 * e * e * math.copysign(1, e), k3 + 2 * k4 * abs(e)
+        s = de + al * e + be * h
+        assert ch.s == pytest.approx(s, rel=1e-12, abs=1e-15)
+        sdot = (f + b * u - acc_d) + (al + be * dh) * de  # eq. 26 differentiated
+        w = math.copysign(1.0, s) if switching == "sgn" else max(-1.0, min(1.0, s / g.delta_att))
+        target = -k1 * s - (D + k2 * abs(s) ** r) * w
+        assert sdot == pytest.approx(target, rel=1e-9, abs=1e-9), (e, de)
+        if abs(e) >= eps and abs(de) > 0.1:
+            u_printed = u + (be * dh * de - be * abs(e) ** (a - 1) * de) / b
+            miss = (f + b * u_printed - acc_d) + (al + be * dh) * de - target
+            assert abs(miss) > 1e-3 * abs(de)
+            checked_outer += 1
+    assert checked_outer > 50
+
+
+def _lemma_time(s0: float, k1: float, k2: float, r: float) -> float:
+    """Zhu, Xia & Fu 2011 Lemma 3.4 for V̇ ≤ −λV − μV^a with λ = 2k1, μ = 2^a k2, a = (r+1)/2
+    (what eq. 24 gives for V = s²/2)."""
+    a = 0.5 * (r + 1.0)
+    lam, mu = 2.0 * k1, 2.0**a * k2
+    V0 = 0.5 * s0 * s0
+    return math.log((lam * V0 ** (1.0 - a) + mu) / mu) / (lam * (1.0 - a))
+
+
+def _exact_time(s0: float, target: float, k1: float, k2: float, r: float) -> float:
+    """Time for ``d|s|/dt = −k1|s| − k2|s|^r`` to go from |s0| to ``target``: with
+    y = |s|^{1−r}, ẏ = −(1 − r)(k1 y + k2), so t = ln((k1 y0 + k2)/(k1 y1 + k2)) / ((1 − r) k1)."""
+    y0, y1 = abs(s0) ** (1.0 - r), target ** (1.0 - r)
+    return math.log((k1 * y0 + k2) / (k1 * y1 + k2)) / ((1.0 - r) * k1)
+
+
+@pytest.mark.parametrize("switching", ["sgn", "sat"])
+@pytest.mark.parametrize("x0, v0", [(3.0, 0.0), (-0.5, 2.5), (0.005, -4.0)])
+def test_eq25_bound_holds_under_the_worst_disturbance(switching, x0, v0):
+    """ẍ = u + d with the worst disturbance the premise allows, d = D sgn s (|d| = D, always
+    pushing s away from 0), x_d = 0, eq. 19 law held over 0.1 ms, RK4.
+
+    Then ṡ = −k1 s − k2|s|^r sgn s outside the layer: V = s²/2 decreases strictly, and |s|
+    reaches the target (sat: the layer δ; sgn: 1e-3, since a sampled sgn law approaches s = 0
+    without landing on it) at the closed-form time of that ODE (to 0.5 %). That is below the
+    exact reaching time to s = 0, which equals the comparison lemma with 2k1, 2^a k2, which is
+    below the paper's eq. 25 with k1, k2: the printed bound is valid and conservative, as the
+    ``ftsmc_reaching_time`` docstring states.
+    """
+    alpha, beta, a, eps, k1, k2, r, D, delta = 1.5, 0.5, 3 / 5, 0.05, 2.0, 1.0, 0.5, 0.8, 0.1
+    ch = SlidingChannel(alpha=alpha, beta=beta, power=a, eps=eps, k=k1, k_pow=k2, r=r,
+                        switching=switching, width=delta)
+    s0 = ch.surface(x0, v0)
+    target = delta if switching == "sat" else 1e-3
+    bound = ftsmc_reaching_time(s0, k1, k2, r)
+    exact0 = _lemma_time(s0, k1, k2, r)
+    assert exact0 == pytest.approx(_exact_time(s0, 0.0, k1, k2, r), rel=1e-12)
+    assert exact0 < bound
+    x, v, t, h = x0, v0, 0.0, 1e-4
+    s_prev, t_hit = s0, None
+    while t < 2 * bound:
+        u = ch.law(x, v, 0.0, 0.0, 1.0, D)
+        d = D * sgn(ch.s)
+        x, v = rk4(lambda tt, st, u=u, d=d: [st[1], u + d], [x, v], t, h)
+        t += h
+        s_now = ch.surface(x, v)
+        if abs(s_now) <= target:
+            t_hit = t
+            break
+        assert abs(s_now) < abs(s_prev)  # V = s²/2 strictly decreasing outside the layer
+        s_prev = s_now
+    assert t_hit is not None and t_hit <= exact0 < bound, (t_hit, exact0, bound)
+    assert t_hit == pytest.approx(_exact_time(s0, target, k1, k2, r), rel=5e-3, abs=2e-4)
+
+
 def test_nftsm_channel_converges_on_double_integrator():
     """The NFTSM law with D ≥ |d| brings e to a small band and stays finite through ė = 0."""
     ch = NonsingularTerminalChannel(alpha=2.0, beta=1.5, gamma1=2.0, gamma2=1.5, k=2.0,
@@ -772,3 +883,231 @@ def test_gains_parse_from_scenario_tables():
     g = parse(RBFSMCGains, {"gamma_att": [40, 40, 10], "n_centres": 7})
     c = RBFSMC(ctx_for(make_params("wrench")), g)
     assert len(c.nets[0].w) == 7 and c.nets[5].gamma == 10.0
+
+
+# ---------------------------------------------------------------------------- seed 000 additions
+# (issue 4: the reaching times of the switching functions, RGFTSMC's fault compensation at the
+# controller level, and its finite-time convergence under known faults with Θ and sgn)
+
+
+@pytest.mark.parametrize("switching, width", [("sgn", 0.0), ("theta", 0.015), ("sat", 0.2)])
+@pytest.mark.parametrize("s0, b", [(2.0, 1e-3), (0.1, 1e-2), (5e-3, 1e-3)])
+def test_reaching_time_closed_forms_match_integration(switching, width, s0, b):
+    """``controllers.rgftsmc.reaching_time``: ṡ = −k s − η w(s) from s0 to |s| = b, against an
+    RK4 integration (h = 1e-5 s). sgn to b = 0 is eq. 11's exponential_reaching_time; Θ never
+    reaches 0 (linear near 0), only a band."""
+    from controllers.rgftsmc import reaching_time
+
+    k, eta = 60.0, 2.8
+    w = switching_function(switching, width or 1.0)
+    t_cf = reaching_time(s0, b, k, eta, switching, width)
+    s, t, h = s0, 0.0, 1e-5
+
+    def f(_, x):
+        return [-k * x[0] - eta * w(x[0])]
+
+    while s > b:
+        s_new = rk4(f, [s], t, h)[0]
+        if s_new <= b:  # linear interpolation of the crossing inside the last step
+            t += h * (s - b) / (s - s_new)
+            break
+        s, t = s_new, t + h
+    assert t_cf == pytest.approx(t, rel=1e-4, abs=2e-6)
+    assert reaching_time(b / 2, b, k, eta, switching, width) == 0.0
+    assert reaching_time(s0, 0.0, k, eta, "sgn") == pytest.approx(
+        exponential_reaching_time(s0, k, eta))
+    assert reaching_time(s0, 0.0, k, eta, "theta", 0.015) == math.inf
+
+
+#: Seed 000's attitude gains (Table 2) under a position loop 25× slower than Table 2's, with Θ
+#: in it: the attitude tests below are about eq. 12, and the cascade's φd, θd are then nearly
+#: constant (with Table 2's position loop the reference moves while the law takes φ̇d = 0, and
+#: with sgn in the position loop too, eq. 11 everywhere, φd chatters at the control rate: the
+#: attitude error stays at 0.05 rad — the cascade, not eq. 12; see docs/seed000.md).
+SLOW_POSITION = RGFTSMCGains(switching_pos="theta", k_pos=0.2, delta_pos=0.05, sigma_pos=0.05)
+
+
+#: The wrench airframe as seed 000 models it: actuator limits far above anything the law asks
+#: for here and no actuator lag (Lemma 1 and eq. 11 are statements about the unconstrained law
+#: on eq. 2; the paper has neither limits nor actuator dynamics).
+def _wide_wrench() -> NominalParams:
+    P = make_params("wrench")
+    return replace(P, ctrl_min=_ro([0.0, -1e5, -1e5, -1e5]), ctrl_max=_ro([1e4, 1e5, 1e5, 1e5]),
+                   motor_tau=_ro(np.zeros(4)))
+
+
+def _meas_near_hover() -> Measurement:
+    meas = Measurement()
+    meas.pos_w[:] = (0.03, -0.02, 0.05)
+    meas.vel_w[:] = (0.1, -0.05, 0.02)
+    meas.euler_rpy[:] = (0.02, -0.015, math.pi / 3 + 0.01)
+    meas.omega_b[:] = (0.05, -0.03, 0.02)
+    return meas
+
+
+def _hover_ref() -> ReferenceSample:
+    ref = ReferenceSample()
+    ref.pos_w[:] = 0.0
+    ref.yaw = math.pi / 3
+    return ref
+
+
+@pytest.mark.parametrize("switching", ["theta", "sat", "sgn"])
+def test_rgftsmc_controller_cancels_known_rho_and_thrust_bias_exactly(switching):
+    """The RGFTSMC class (not just the channel law) on the wrench airframe, oracle mode: with
+    ρ known it commands u/(1 − ρ) on every channel, so the plant receives (1 − ρ)·u = the
+    healthy law's command (eqs. 12, 27, 28, 36); with the thrust bias f1 known it removes it,
+    u1 + f1 = the unbiased command (eq. 36's −α1 f1). The attitude biases are dominated, not
+    cancelled (eq. 12's −α F sgn s, with F = max(|f|, bounds F)), so they keep F equal here.
+    Checked at one state near hover, with actuator limits that do not clip."""
+    P = _wide_wrench()
+    bias = np.array([0.0, 0.05, 2.0, 1.2])
+    dist = np.array([5.0, 0.5, 1.3, 1.5])
+    g = RGFTSMCGains(switching=switching)
+    bounds = FaultBounds(F=(4.0, 0.1, 2.0, 3.0), D=(5.0, 0.5, 2.0, 1.5))
+
+    def command(gain, b):
+        def oracle(t):
+            return np.asarray(gain, float), np.asarray(b, float), dist
+        c = RGFTSMC(ctx_for(P, knowledge="oracle", bounds=bounds, oracle=oracle), g)
+        return c.compute(0.0, _meas_near_hover(), _hover_ref(), None)
+
+    healthy = command([1.0] * 4, bias)
+    assert np.abs(healthy[1:]).max() > 1.0 and healthy[0] > 1.0
+    f1 = np.array([4.0, 0.0, 0.0, 0.0])
+    gain = np.array([0.52, 0.64, 0.64, 0.64])
+    faulty = command(gain, bias)
+    assert faulty * gain == pytest.approx(healthy, rel=1e-12)
+    biased = command([1.0] * 4, bias + f1)
+    assert biased[0] + 4.0 == pytest.approx(healthy[0], rel=1e-12)
+    assert biased[1:] == pytest.approx(healthy[1:], rel=1e-12)
+    both = command(gain, bias + f1)
+    assert both[0] * gain[0] + 4.0 == pytest.approx(healthy[0], rel=1e-12)
+    # and the knowledge matters: without it the command is the healthy one, not u/(1 − ρ)
+    c = RGFTSMC(ctx_for(P, knowledge="bounds", bounds=bounds), g)
+    assert c.compute(0.0, _meas_near_hover(), _hover_ref(), None)[1:] != pytest.approx(
+        faulty[1:], rel=1e-3)
+
+
+def _fly_attitude(ctrl, P, T, rpy0):
+    """Hover at the origin (ψd = π/3) from attitude ``rpy0`` with seed 000's faults and
+    disturbances (all of them) acting from t = 0; returns t, attitude error (N, 3), s (N, 3)."""
+    I = np.diag(P.inertia)
+
+    def fault(t):
+        gain, bias, _ = _s000_faults(t, t0=0.0)
+        return gain, bias
+
+    def dist(t):
+        d = _s000_faults(t, t0=0.0)[2]
+        return (0.0, 0.0, P.mass * d[0]), tuple((I * d[1:]).tolist())
+
+    body = RigidBody(P, 1e-3, dist, fault)
+    from uav_mj.rotations import rpy_to_quat
+
+    body.x[6:10] = list(rpy_to_quat(*rpy0))
+    meas, ref = Measurement(), _hover_ref()
+    n = round(T / 1e-3)
+    err, s = np.zeros((n, 3)), np.zeros((n, 3))
+    for i in range(n):
+        t = i * 1e-3
+        w = ctrl.compute(t, body.measure(meas), ref, None)
+        body.step(w)
+        e = meas.euler_rpy - ctrl.desired_rpy
+        e[2] = (e[2] + math.pi) % (2 * math.pi) - math.pi
+        err[i], s[i] = e, ctrl.telemetry[3:6]
+    return np.arange(n) * 1e-3, err, s
+
+
+#: One attitude channel offset at a time (roll 0.2, pitch −0.15, yaw −0.3 rad): with several
+#: at once the Euler kinematics couple them (θ̇ = cφ q − sφ r: at φ = 0.2 the first yaw
+#: transient, ṙ ≈ 500 rad/s², puts ≈ 100 rad/s² into θ̈), which eq. 12's small-angle model
+#: (φ̈ ≈ ṗ, SPEC §1) does not contain; a single offset keeps each channel the decoupled
+#: second-order system eqs. 5 and 20 assume.
+OFFSETS = ((0.2, 0.0, math.pi / 3), (0.0, -0.15, math.pi / 3), (0.0, 0.0, math.pi / 3 - 0.3))
+
+
+def test_rgftsmc_attitude_reaches_zero_in_finite_time_under_known_faults_sgn():
+    """Seed 000's claim at the controller level: the RGFTSMC class, oracle (ρ, f, d known), sgn
+    in the attitude loop (eqs. 11–12 as printed), on the 6-DoF analytic wrench plant with every
+    S000 fault and disturbance from t = 0, from an initial error on one attitude channel.
+
+    That channel: reaching within eq. 11's exponential reaching time from s(0) (the D, F terms
+    only add dissipation) to the band b = σ ε^{n/m}/2, which bounds the discrete-time sgn
+    chattering; it stays there; then |e| ≤ ε = 1 mrad within Lemma 1 (eq. 14) from the largest
+    |e| during reaching with σ' = σ/2 (|s| ≤ b costs at most b/ε^{n/m} = σ/2 of the power term
+    on |e| ≥ ε). With knowledge "none" (no 1/(1 − ρ), no F, D) the same flights do not get below
+    1 mrad on pitch and yaw (the constant f3 and d4 are not rejected by k s alone).
+    """
+    P = _wide_wrench()
+    bounds = FaultBounds(F=(4.0, 0.1, 2.0, 3.0), D=(5.0, 0.5, 2.0, 1.5))
+    g = replace(SLOW_POSITION, switching="sgn")
+    eps, k, eta, de, si, a = 1e-3, 60.0, 0.1, 15.0, 13.0, 13 / 15
+    b = si * eps**a / 2
+    for j, rpy0 in enumerate(OFFSETS):
+        ctx = ctx_for(P, knowledge="oracle", bounds=bounds,
+                      oracle=lambda t: _s000_faults(t, t0=0.0))
+        t, e, s = _fly_attitude(RGFTSMC(ctx, g), P, 1.5, rpy0)
+        t_r = exponential_reaching_time(s[0, j], k, eta)
+        i_r = int(np.argmax(np.abs(s[:, j]) <= b))
+        assert abs(s[i_r, j]) <= b and t[i_r] <= t_r, (j, t[i_r], t_r)
+        assert np.abs(s[i_r:, j]).max() <= b, j  # stays in the band
+        t_s = gftsm_settling_time(np.abs(e[: i_r + 1, j]).max(), de, si / 2, 15, 13)
+        bad = np.flatnonzero(np.abs(e[:, j]) > eps)
+        t_conv = t[bad[-1] + 1] if len(bad) else 0.0
+        assert t_conv <= t[i_r] + t_s, (j, t_conv, t[i_r], t_s)
+        if j:
+            _, e_none, _ = _fly_attitude(RGFTSMC(ctx_for(P, bounds=bounds), g), P, 1.5, rpy0)
+            assert np.abs(e_none[t > 1.0, j]).min() > eps, j
+
+
+def test_rgftsmc_theta_converges_to_the_band_its_continuity_costs():
+    """The same flight with Θ (the paper's chattering fix, and our default): Θ(s) = s/(|s| + τ)
+    is < 1, so the D, F terms cancel the disturbance and the bias only to a residual. The
+    equilibrium k s + ηΘ(s) = (D + g F)(1 − Θ(s)) (worst case: the whole uncancelled part
+    against the motion) gives the largest quasi-static |s|, s_eq, and then |e| ≤ s_eq/δ
+    (ė = −δe − σh(e) + s). Asserted from t = 1 s, each channel offset alone (``OFFSETS``):
+    |s| ≤ 1.05 s_eq, |e| ≤ s_eq/δ, and the pitch error (constant f3 = 2 N·m) stays above 1e-5 rad:
+    Θ converges to a band, where the sgn law of the previous test converges to 0."""
+    P = _wide_wrench()
+    bounds = FaultBounds(F=(4.0, 0.1, 2.0, 3.0), D=(5.0, 0.5, 2.0, 1.5))
+    k, eta, tau, de = 60.0, 0.1, 0.015, 15.0
+    I = np.diag(P.inertia)
+    for j, rpy0 in enumerate(OFFSETS):
+        ctx = ctx_for(P, knowledge="oracle", bounds=bounds,
+                      oracle=lambda t: _s000_faults(t, t0=0.0))
+        t, e, s = _fly_attitude(RGFTSMC(ctx, SLOW_POSITION), P, 1.5, rpy0)
+        lump = bounds.D[j + 1] + bounds.F[j + 1] / I[j]
+        lo, hi = 0.0, 10.0
+        for _ in range(200):  # bisection: k s + ηΘ(s) − lump (1 − Θ(s)) is increasing in s
+            mid = 0.5 * (lo + hi)
+            th = mid / (mid + tau)
+            lo, hi = (mid, hi) if k * mid + eta * th < lump * (1.0 - th) else (lo, mid)
+        late = t >= 1.0
+        # s sits at its quasi-static equilibrium; up to 5 % above it because the (slow) position
+        # loop still moves θd while the law takes θ̇d = 0 (measured: +2.4 % on pitch at t = 1 s,
+        # where d3 = 2 sin(0.5πt) peaks and the worst case is met exactly)
+        assert np.abs(s[late, j]).max() <= 1.05 * lo, (j, np.abs(s[late, j]).max(), lo)
+        assert np.abs(e[late, j]).max() <= lo / de, (j, np.abs(e[late, j]).max(), lo)
+        if j == 1:  # constant f3 = 2 N·m: a band, not zero
+            assert np.abs(e[late, j]).min() > 1e-5
+
+
+def test_rgftsmc_oracle_on_rotor_airframe_leaves_the_bias_to_the_allocator():
+    """Rotor airframe, oracle: the simulation's allocator already solves B diag(1 − ρ) u =
+    w − B·bias with the true rotor gains and biases, so the wrench RGFTSMC asks for must not
+    subtract the thrust bias again (it did once: 0.17 m steady z error on S000-quad). The
+    disturbance d1 is still compensated (the allocator does not know it)."""
+    P = make_params("pixhawk")
+    bias = np.array([0.3125, 0.3125, 0.3125, 0.3125])
+
+    def command(b, d1=0.0):
+        def oracle(t):
+            return np.full(4, 0.64), b, np.array([d1, 0.0, 0.0, 0.0])
+        c = RGFTSMC(ctx_for(P, knowledge="oracle", oracle=oracle), RG_PIXHAWK)
+        return c.compute(0.0, Measurement(), ReferenceSample(), None)
+
+    healthy = command(np.zeros(4))
+    assert command(bias) == pytest.approx(healthy, rel=1e-12)
+    assert healthy[0] == pytest.approx(0.625 * G)
+    assert command(np.zeros(4), d1=5.0)[0] == pytest.approx(0.625 * (G - 5.0))

@@ -93,6 +93,13 @@ class BacksteppingSMCGains:
         from a second, not yet diagnosed fault would switch off the wrong rotor.
     yaw_drop_fraction : float
         Passed to the allocator (rotor near zero thrust ⇒ drop yaw).
+    yaw_rate_damping : float
+        Ours, 1/s. With yaw dropped the paper leaves the yaw torque free and the hex spins up
+        (≈ 10 rad/s within 3 s of a failure in MuJoCo, where the small-angle attitude loop then
+        loses roll/pitch). With k > 0 the controller asks τz = −I_z k r and the allocator
+        realises it only in the null space of the kept rows (thrust, roll, pitch), as far as
+        the rotor limits allow: the yaw angle stays given up, its rate is damped with what is
+        left. 0 (default): the paper's eqs. 26-28 as printed.
     """
 
     reconfigure: bool = True
@@ -111,6 +118,7 @@ class BacksteppingSMCGains:
     eq24_hold: float = 0.05
     eq24_trim_margin: float = 0.25
     yaw_drop_fraction: float = 0.05
+    yaw_rate_damping: float = 0.0
 
     def __post_init__(self) -> None:
         for key in ("kp_pos", "kd_pos", "ki_pos", "C", "A", "H", "alpha"):
@@ -119,7 +127,7 @@ class BacksteppingSMCGains:
                 raise ConfigError(f"needs 3 non-negative values, got {v!r}",
                                   key=f"controller.gains.{key}")
         for key in ("i_limit", "boundary", "deriv_tau", "eq24_hold", "eq24_trim_margin",
-                    "yaw_drop_fraction"):
+                    "yaw_drop_fraction", "yaw_rate_damping"):
             if getattr(self, key) < 0:
                 raise ConfigError(f"must be ≥ 0, got {getattr(self, key)!r}",
                                   key=f"controller.gains.{key}")
@@ -170,7 +178,8 @@ class BacksteppingSMC:
         self.Jinv = np.linalg.inv(self.J)
         g = self.gains
         self.alloc = ReconfigAllocator(p, weighting=g.weighting,
-                                       yaw_drop_fraction=g.yaw_drop_fraction)
+                                       yaw_drop_fraction=g.yaw_drop_fraction,
+                                       yaw_secondary=g.yaw_rate_damping > 0)
         self._B_lat = np.asarray(p.B6, dtype=float)[:2]
         self._has_lateral = bool(np.any(np.abs(self._B_lat) > 1e-12))
         self._Jl = self.J.tolist()
@@ -260,11 +269,13 @@ class BacksteppingSMC:
             U[k] = float(ra[k]) + kp[k] * e + kd[k] * (float(rv[k]) - float(vel[k])) + iterm
         cy, sy = math.cos(yaw), math.sin(yaw)
         if not yaw_free:
-            # feed-forward of the in-plane body force the tilted rotors produced on the last
-            # step (B6's Fx, Fy rows with the allocation's gains): uneven thrusts after a gain
-            # fault leave one the integral would remove only slowly. Not with yaw free: the
-            # force then spins with the body and averages out, while chasing it would make the
-            # tilt command rotate at the spin rate.
+            # feed-forward of the in-plane body force the tilted rotors' trim thrusts produced
+            # on the last step (B6's Fx, Fy rows with the allocation's gains): uneven thrusts
+            # after a gain fault leave one the integral would remove only slowly. Not with yaw
+            # free: the force then spins with the body and averages out, while chasing it would
+            # make the tilt command rotate at the spin rate (tried with the yaw-rate damping's
+            # slow spin in MuJoCo: a smaller position error, but larger roll/pitch tracking
+            # errors after a failure and more tilt when no thrust margin is left; kept off)
             fx, fy = self._f_lat_b
             U[0] -= (cy * fx - sy * fy) / m
             U[1] -= (sy * fx + cy * fy) / m
@@ -329,11 +340,19 @@ class BacksteppingSMC:
             demand_norm = math.sqrt(demand[0] ** 2 + demand[1] ** 2 + demand[2] ** 2)
         tx = J00 * acc[0] + J01 * acc[1] + J02 * acc[2]
         ty = J10 * acc[0] + J11 * acc[1] + J12 * acc[2]
-        tz = 0.0 if yaw_free else J20 * acc[0] + J21 * acc[1] + J22 * acc[2]
+        if yaw_free:
+            # yaw given up; optionally its rate damped in the allocator's null space (ours)
+            tz = -J22 * g.yaw_rate_damping * wz
+        else:
+            tz = J20 * acc[0] + J21 * acc[1] + J22 * acc[2]
 
         u = al.allocate((UF, tx, ty, tz))
         if self._has_lateral:
-            self._f_lat_b = self._B_lat @ (al.used_gain * u)
+            # the in-plane force of the *trim* allocation (weight only): the steady part left
+            # by uneven thrusts after a gain fault. Not the commanded u: its attitude-control
+            # part, fed back through φd, θd and their derivative, closes a fast loop that
+            # oscillated at 4 Hz with the scaled weighting and a 40 % loss (docs/seed001.md)
+            self._f_lat_b = self._B_lat @ (al.used_gain * al.trim_allocation(UF))
         margin = self._check_eq24(t, h_alpha, demand_norm, UF) if g.reconfigure else 0.0
         self.telemetry[:] = (*sigma, *z1, UF, al.xi_hat,
                              margin if math.isfinite(margin) else -1e9, al.mode_index)

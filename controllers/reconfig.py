@@ -93,11 +93,17 @@ class ReconfigAllocator:
         Lower clip of the gains used for allocation (an active rotor at ĝ ≈ 0 should be failed).
     refresh_tol : float
         The pseudo-inverse is recomputed only when a gain moved by more than this.
+    yaw_secondary : bool
+        With yaw dropped, use the yaw torque the caller still passes (e.g. a yaw-rate damping
+        demand) as a *secondary* objective, in the null space of the three kept rows, scaled
+        back so that no command leaves its limits (ours; the paper ignores yaw then, and the
+        craft spins up). Roll, pitch and thrust are never traded for it.
     """
 
     def __init__(self, params: NominalParams, weighting: str = "scaled",
                  yaw_drop_fraction: float = 0.05, gain_fault_beta: float = 0.15,
-                 min_gain: float = 0.05, refresh_tol: float = 1e-3):
+                 min_gain: float = 0.05, refresh_tol: float = 1e-3,
+                 yaw_secondary: bool = False):
         if weighting not in ("scaled", "paper"):
             raise ConfigError(f"weighting must be 'scaled' or 'paper', got {weighting!r}",
                               key="controller.gains.weighting")
@@ -112,6 +118,7 @@ class ReconfigAllocator:
         self.gain_fault_beta = float(gain_fault_beta)
         self.min_gain = float(min_gain)
         self.refresh_tol = float(refresh_tol)
+        self.yaw_secondary = bool(yaw_secondary)
         self.Jinv = np.linalg.inv(np.asarray(params.inertia, dtype=float))
         self.ctrl_min = np.asarray(params.ctrl_min, dtype=float)
         self.ctrl_max = np.asarray(params.ctrl_max, dtype=float)
@@ -133,6 +140,7 @@ class ReconfigAllocator:
         self.equiv_gain = np.ones(nu)
         self.xi_hat = 0.0
         self._used_gain = np.ones(nu)
+        self.yaw_fraction = 0.0
         self._rebuild()
         self._update_mode()
 
@@ -237,6 +245,19 @@ class ReconfigAllocator:
         self._M = M
         self._Mfull = np.zeros((self.nu, M.shape[1]))
         self._Mfull[act] = M
+        # yaw as a secondary objective with yaw dropped: n (nu,) with rows·n = 0 and yaw·n = 1,
+        # the minimum-norm such direction (null-space projection of the yaw row)
+        self._nz = None
+        if self.yaw_dropped and self.yaw_secondary:
+            Bz = self.B4[3, act] * g
+            A = Ba * g  # achieved rows per unit command (both weightings)
+            v = Bz - np.linalg.pinv(A) @ (A @ Bz)
+            den = float(Bz @ v)
+            if den > 1e-9 * float(Bz @ Bz):
+                nz = np.zeros(self.nu)
+                nz[act] = v / den
+                self._nz = nz
+                self._Bz_full = np.where(act, self.B4[3] * self._used_gain, 0.0)
         # removed rotors get ctrl_min: their row of _Mfull is zero and the clip applies it
         self._lo = self.ctrl_min
         # the paper's B (eq. 21): angular acceleration per unit command of the active rotors
@@ -254,7 +275,11 @@ class ReconfigAllocator:
         return np.concatenate([w[:1], self.rotation() @ w[1:3]])
 
     def allocate(self, wrench4) -> np.ndarray:
-        """Rotor commands (nu,) N for the body wrench [Fz, τx, τy, τz] (τz ignored if dropped)."""
+        """Rotor commands (nu,) N for the body wrench [Fz, τx, τy, τz].
+
+        With yaw dropped τz is ignored, or (``yaw_secondary``) realised only in the null space
+        of the kept rows and only as far as the limits allow (``yaw_fraction``).
+        """
         if self.yaw_dropped:
             Fz, tx, ty = float(wrench4[0]), float(wrench4[1]), float(wrench4[2])
             c, s = self.frame_cos_sin
@@ -262,6 +287,8 @@ class ReconfigAllocator:
         else:
             w = np.asarray(wrench4, dtype=float)
         u_cmd = self._Mfull @ w  # zero rows for removed rotors
+        if self._nz is not None and len(wrench4) > 3 and float(wrench4[3]) != 0.0:
+            u_cmd = self._add_secondary_yaw(u_cmd, float(wrench4[3]))
         u = np.minimum(np.maximum(u_cmd, self._lo), self.ctrl_max)
         self.u_cmd = u_cmd
         self.u = u
@@ -278,6 +305,26 @@ class ReconfigAllocator:
         self.equiv_gain = self._used_gain * ratio
         self.xi_hat = float(np.max(np.abs(1.0 - ratio[act]), initial=0.0))
         return u
+
+    def _add_secondary_yaw(self, u0: np.ndarray, tz: float) -> np.ndarray:
+        """u0 + λ n (τz − τz(u0)), λ ∈ [0, 1] the largest keeping every active command in
+        its limits (u0's own excursions are left to the clip: λ never makes them worse)."""
+        nz = self._nz
+        uy = nz * (tz - float(self._Bz_full @ u0))
+        lam = 1.0
+        lo, hi = self._lo, self.ctrl_max
+        for j in np.flatnonzero(uy):
+            room = hi[j] - u0[j] if uy[j] > 0 else lo[j] - u0[j]
+            lam = min(lam, max(0.0, room / uy[j]))
+        self.yaw_fraction = lam
+        return u0 + lam * uy
+
+    def trim_allocation(self, Fz: float) -> np.ndarray:
+        """Commands (nu,) for the wrench [Fz, 0, 0, 0] (weight only), clipped to the limits.
+
+        Does not change the allocator's state (``u``, ``xi_hat``, ...)."""
+        u = self._Mfull @ self.demand_rows(np.array([Fz, 0.0, 0.0, 0.0]))
+        return np.minimum(np.maximum(u, self._lo), self.ctrl_max)
 
     def trim_margin(self, Fz: float) -> float:
         """Smallest distance of the trim allocation ([Fz, 0, 0, 0]) to the command limits.

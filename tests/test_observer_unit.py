@@ -312,7 +312,7 @@ def test_ekf_equals_plain_kalman_filter_on_linear_model():
     Bf, Bt = np.asarray(P.B6[:3]), np.asarray(P.B6[3:])
     Jinv = np.linalg.inv(np.asarray(P.inertia))
     H = np.hstack([np.eye(6), np.zeros((6, 1))])
-    R = np.diag(G.r_omega + G.r_acc)
+    R = np.diag(np.concatenate(G.measurement_variances()))
     Q = np.diag(G.q_omega + G.q_acc + (G.q_gain,))
     xs = [np.concatenate([om0, acc0, [G.g0]]) for _ in range(6)]
     Ps = [np.diag([G.p0_omega] * 3 + [G.p0_acc] * 3 + [G.p0_gain]) for _ in range(6)]
@@ -557,3 +557,68 @@ def test_bank_step_cost_is_reported():
     us = (time.perf_counter() - t0) / n * 1e6
     print(f"EKFBank.step: {us:.1f} µs per step (hex, 6 filters)")
     assert us < 5000.0
+
+
+# ----------------------------------------------------------------------------------------------
+# Additions (seed 001 issue 5): R from the sensor model, observability gate
+# ----------------------------------------------------------------------------------------------
+
+
+def test_measurement_noise_from_the_sensor_model():
+    from controllers.observers.ekf_bank import (
+        R_ACC_DEFAULT,
+        R_ACC_FLOOR,
+        R_OMEGA_DEFAULT,
+        R_OMEGA_FLOOR,
+    )
+
+    g = EKFBankGains()
+    assert g.r_omega is None and g.measurement_variances() == (R_OMEGA_DEFAULT, R_ACC_DEFAULT)
+    f = g.with_sensor_noise((0.003, 0.003, 0.004), (0.03, 0.03, 0.03))
+    assert f.r_omega == pytest.approx((9e-6, 9e-6, 1.6e-5)) and f.r_acc == pytest.approx(
+        (9e-4,) * 3)
+    # a sensor slower than the bank repeats its sample: R inflated by the hold factor
+    h = g.with_sensor_noise((0.003,) * 3, (0.03,) * 3, gyro_hold=2.0, acc_hold=4.0)
+    assert h.r_omega == pytest.approx((1.8e-5,) * 3) and h.r_acc == pytest.approx((3.6e-3,) * 3)
+    # noise-free sensors: the model-mismatch floor
+    z = g.with_sensor_noise((0.0,) * 3, (0.0,) * 3)
+    assert z.r_omega == (R_OMEGA_FLOOR,) * 3 and z.r_acc == (R_ACC_FLOOR,) * 3
+    # explicit values are kept
+    e = EKFBankGains(r_omega=(1e-4,) * 3).with_sensor_noise((0.003,) * 3, (0.03,) * 3)
+    assert e.r_omega == (1e-4,) * 3 and e.r_acc == pytest.approx((9e-4,) * 3)
+    with pytest.raises(ValueError, match="r_omega/r_acc"):
+        EKFBankGains(r_acc=(0.0, 1e-3, 1e-3))
+
+
+def test_unexcited_rotor_is_neither_trusted_nor_declared():
+    """A rotor commanded to (near) zero thrust has an unobservable gain: the gate keeps its
+    trusted estimate and class, however far its filter state drifts."""
+    from controllers.observers.decision import FaultDecision
+
+    G = EKFBankGains()
+    dec = FaultDecision(6, 0.002, G)
+    nis = np.full(6, 6.0)
+    g_raw = np.ones(6)
+    g_raw[1] = 0.5  # filter 2's state has drifted (its variance grew while unexcited)
+    dev = np.full(6, 10.0)
+    dev[1] = 0.0  # ... and it explains the data best
+    obs = np.ones(6, dtype=bool)
+    obs[1] = False
+    for k in range(200):
+        assert dec.update(k * 0.002, g_raw, nis, dev + nis, obs) == []
+    assert dec.trusted[1] == 1.0 and dec.fault_class[1] == 0
+    changes = [c for k in range(200, 260)
+               for c in dec.update(k * 0.002, g_raw, nis, dev + nis, np.ones(6, dtype=bool))]
+    assert changes == [(1, 0, 1)]  # once excited (and consistent) it may be declared
+
+    # the bank's gate: thrust below min_excitation × hover for any time ⇒ not observable;
+    # back above it, observable again only after a whole window
+    P = hex_params()
+    bank = EKFBank(P, G, 0.002)
+    T = np.array(P.hover_ctrl, dtype=float)
+    assert bank._observable(0.0, T).all()
+    T[3] = 0.1 * P.hover_ctrl[3]
+    assert list(bank._observable(0.01, T)) == [True, True, True, False, True, True]
+    T[3] = P.hover_ctrl[3]
+    assert not bank._observable(0.02, T)[3]
+    assert bank._observable(0.02 + G.window, T)[3]

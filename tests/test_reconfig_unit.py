@@ -283,3 +283,76 @@ def test_registry_protocols_and_errors():
         al.fail(6)
     with pytest.raises(ValueError, match="shape"):
         al.set_gains(np.ones(4))
+
+
+# ----------------------------------------------------------------------------------------------
+# Additions (seed 001 issue 5): yaw as a secondary objective once dropped, trim allocation
+# ----------------------------------------------------------------------------------------------
+
+
+def test_yaw_secondary_keeps_the_three_rows_and_respects_the_limits():
+    """With yaw dropped, ``yaw_secondary`` adds yaw torque only in the null space of
+    [Fz, τ_roll, τ_pitch], scaled back (λ ≤ 1) so that no command leaves its limits."""
+    P = hex_params()
+    mg = P.mass * P.gravity
+    plain, sec = ReconfigAllocator(P), ReconfigAllocator(P, yaw_secondary=True)
+    for al in (plain, sec):
+        assert al.fail(4) and al.mode == "yaw_dropped"
+    rng = np.random.default_rng(11)
+    reached = 0
+    for w in _wrenches(P, rng, n=40):
+        w[3] = rng.uniform(-1.0, 1.0)  # N·m, a yaw-rate damping demand
+        u0, u = plain.allocate(w), sec.allocate(w)
+        assert u[4] == 0.0 and u0[4] == 0.0
+        np.testing.assert_allclose(P.B4[:3] @ u, P.B4[:3] @ u0, atol=1e-9 * mg)
+        assert (u >= P.ctrl_min - 1e-12).all() and (u <= P.ctrl_max + 1e-12).all()
+        tz0, tz = P.B4[3] @ u0, P.B4[3] @ u
+        # never further from the demand than without it; exactly on it when λ = 1
+        assert abs(tz - w[3]) <= abs(tz0 - w[3]) + 1e-12
+        if sec.yaw_fraction == 1.0:
+            reached += 1
+            assert tz == pytest.approx(w[3], abs=1e-9)
+    assert 0 < reached < 40  # some demands are reachable, some only partly (rotor 2 near 0)
+    # healthy or gain-fault modes are untouched by the option
+    a, b = ReconfigAllocator(P), ReconfigAllocator(P, yaw_secondary=True)
+    w = np.array([mg, 0.3, -0.2, 0.1])
+    np.testing.assert_array_equal(a.allocate(w), b.allocate(w))
+
+
+def test_trim_allocation_is_the_weight_only_command_and_stateless():
+    P = hex_params()
+    al = ReconfigAllocator(P)
+    g = np.ones(6)
+    g[5] = 0.6
+    al.set_gains(g)
+    mg = P.mass * P.gravity
+    u_w = al.allocate(np.array([mg, 0.5, -0.3, 0.2]))
+    u_t = al.trim_allocation(mg)
+    np.testing.assert_allclose(P.B4 @ (g * u_t), [mg, 0, 0, 0], atol=1e-9 * mg)
+    np.testing.assert_array_equal(al.u, u_w)  # state of the last allocation unchanged
+
+
+def test_yaw_rate_damping_stops_the_spin_up_after_a_failure():
+    """Rotor 1 fails at 1 s, reported 50 ms later (as in the yaw-dropped test above): with
+    ``yaw_rate_damping`` the yaw rate stays small while roll and pitch are held as well."""
+    P = hex_params()
+
+    def diag(t):
+        g, c = np.ones(6), np.zeros(6, dtype=int)
+        if t >= 1.05:
+            g[0], c[0] = 0.0, 2
+        return Diagnosis(g, c, 0 if t >= 1.05 else -1)
+
+    L0, _ = _fly(P, 4.0, gain_fn=_failure_at(0, 1.0), diag_fn=diag)
+    L1, c1 = _fly(P, 4.0, gain_fn=_failure_at(0, 1.0), diag_fn=diag,
+                  gains=BacksteppingSMCGains(yaw_rate_damping=3.0))
+    assert c1.alloc.mode == "yaw_dropped" and c1.alloc.yaw_secondary
+    drift0 = abs(np.unwrap(L0[:, 3])[-1] - L0[L0[:, 0] >= 1.0][0, 3])
+    drift1 = abs(np.unwrap(L1[:, 3])[-1] - L1[L1[:, 0] >= 1.0][0, 3])
+    assert drift1 < 0.5 * drift0, (drift0, drift1)
+    after = L1[L1[:, 0] >= 1.0]
+    assert np.degrees(np.abs(after[:, 1:3])).max() < 8.0
+    # the slow spin no longer averages the tilted rotors' lateral force out: 0.36 m drift
+    assert np.abs(after[:, 4:7]).max() < 0.5
+    with pytest.raises(ValueError, match="yaw_rate_damping"):
+        BacksteppingSMCGains(yaw_rate_damping=-1.0)

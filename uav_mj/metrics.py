@@ -1,7 +1,13 @@
-"""Flight metrics computed from the trace (truth), never from what the controller saw."""
+"""Flight metrics computed from the trace (truth), never from what the controller saw.
+
+With an observer bank in the flight (trace ``fault_class`` ≥ 0) the metrics also score its
+diagnosis against the fault truth (``fault_gain``, ``fault_bias``); definitions in
+:func:`diagnosis_metrics`. Nothing here is ever shown to a controller.
+"""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -73,4 +79,128 @@ def compute_metrics(res: FlightResult) -> dict[str, Any]:
         faults.append(item)
     out["faults"] = faults
     out["events"] = [{"t": float(a), "text": b} for a, b in res.events]
+    diag = diagnosis_metrics(tr, sc.faults, list(res.params.actuator_names))
+    if diag is not None:
+        flight, per_fault = diag
+        out.update(flight)
+        for item, extra in zip(faults, per_fault, strict=True):
+            item.update(extra)
+        if res.observer_gains is not None:
+            out["observer_r_omega"] = res.observer_gains.get("r_omega")
+            out["observer_r_acc"] = res.observer_gains.get("r_acc")
     return out
+
+
+#: Names of the bank's classes (trace ``fault_class`` 0, 1, 2).
+CLASS_NAMES = ("healthy", "gain fault", "failure")
+#: Fraction of a fault window, at its end, over which β̂ is compared with the truth.
+BETA_TAIL_FRACTION = 1.0 / 3.0
+#: β below which seed 001 calls a lift-factor deviation environmental, not a fault (§2).
+BETA_HEALTHY = 0.15
+
+
+def _episodes(flag: np.ndarray) -> int:
+    """Number of runs of True in a boolean series (rising edges, a run at the start counts)."""
+    if not len(flag):
+        return 0
+    f = flag.astype(np.int8)
+    return int(f[0] + np.count_nonzero(np.diff(f) == 1))
+
+
+def true_class(gain: float) -> str:
+    """Seed 001 §2 class of a true effectiveness 1 − β: failure (0), gain fault, healthy."""
+    beta = 1.0 - gain
+    if gain <= 1e-9:
+        return CLASS_NAMES[2]
+    return CLASS_NAMES[1] if beta >= BETA_HEALTHY else CLASS_NAMES[0]
+
+
+def diagnosis_metrics(
+    tr: dict[str, np.ndarray], faults: Any, names: list[str]
+) -> tuple[dict[str, Any], list[dict[str, Any]]] | None:
+    """Score the observer bank's diagnosis against the fault truth (None without a bank).
+
+    Per trace sample and actuator the truth is *healthy* when its effectiveness is exactly
+    nominal and it has no bias (``fault_gain == 1``, ``fault_bias == 0``), otherwise *faulty*;
+    the bank *flags* an actuator when ``fault_class > 0``.
+
+    Flight level (also without faults):
+
+    * ``false_alarm_count``: episodes (runs of consecutive samples) in which the bank flags an
+      actuator that is healthy in truth, summed over actuators;
+    * ``false_alarm_time_s``: total time of those samples, summed over actuators (s);
+    * ``false_alarm_actuators``: the actuators concerned.
+
+    Per fault (``faults[k]`` of the scenario; its window runs from onset ``t0`` to the profile's
+    ``t1`` or the end of the flight):
+
+    * ``detection_time_s``: first time in the window at which the bank flags the fault's
+      actuator, minus ``t0`` (NaN if never);
+    * ``isolation_correct``: the fault's actuator is flagged at the end of the window, and no
+      actuator that is healthy in truth is flagged anywhere in the window (another truly faulty
+      actuator may be: seed 001 Fig. 7 has two);
+    * ``isolated_actuator``: the fault's actuator if flagged at the end of the window, else the
+      flagged healthy one with the lowest ĝ, else ``"none"``;
+    * ``diagnosed_class`` / ``true_class``: the bank's class of the actuator at the end of the
+      window, and the truth's (seed 001 §2: β < 0.15 healthy, failure at zero effectiveness);
+    * ``beta_error``: mean |β̂ − β| over the last third of the window (after convergence), with
+      β̂ = 1 − ``est_gain`` and β = 1 − ``fault_gain`` sample by sample (a ramp is compared with
+      its current value); ``beta_hat``, ``beta_true``: the means of each over that interval.
+    """
+    fc = tr.get("fault_class")
+    if fc is None or not len(fc) or not (fc >= 0).any():
+        return None
+    t = tr["t"]
+    gain, bias = tr["fault_gain"], tr["fault_bias"]
+    est = tr["est_gain"]
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    truth_faulty = (np.abs(gain - 1.0) > 1e-9) | (np.abs(bias) > 1e-12)
+    flagged = fc > 0
+    false_flag = flagged & ~truth_faulty
+    per_act = [_episodes(false_flag[:, j]) for j in range(fc.shape[1])]
+    flight = {
+        "false_alarm_count": int(sum(per_act)),
+        "false_alarm_time_s": float(np.count_nonzero(false_flag) * dt),
+        "false_alarm_actuators": [names[j] for j, n in enumerate(per_act) if n],
+    }
+    items = []
+    t_end_flight = float(t[-1]) + dt
+    for f in faults:
+        j = names.index(f.actuator)
+        t0 = float(f.t0)
+        t1 = min(float(getattr(f.profile, "t1", math.inf)), t_end_flight)
+        win = (t >= t0) & (t < t1)
+        item: dict[str, Any] = {}
+        idx = np.flatnonzero(win)
+        if not len(idx):
+            item.update(detection_time_s=math.nan, isolation_correct=False,
+                        isolated_actuator="none", diagnosed_class=None, true_class=None,
+                        beta_error=math.nan, beta_hat=math.nan, beta_true=math.nan)
+            items.append(item)
+            continue
+        hit = idx[flagged[idx, j]]
+        det = float(t[hit[0]] - t0) if len(hit) else math.nan
+        last = idx[-1]
+        flagged_end = bool(flagged[last, j])
+        wrong = bool(false_flag[idx].any())
+        if flagged_end:
+            isolated = names[j]
+        else:
+            others = np.flatnonzero(false_flag[last])
+            isolated = names[int(others[np.argmin(est[last, others])])] if len(others) else "none"
+        t_tail = t0 + (1.0 - BETA_TAIL_FRACTION) * (t1 - t0)
+        tail = idx[t[idx] >= t_tail]
+        beta_hat = 1.0 - est[tail, j]
+        beta_true = 1.0 - gain[tail, j]
+        item.update(
+            detection_time_s=det,
+            isolation_correct=bool(flagged_end and not wrong),
+            isolated_actuator=isolated,
+            diagnosed_class=CLASS_NAMES[int(fc[last, j])] if fc[last, j] >= 0 else None,
+            true_class=true_class(float(gain[last, j])),
+            beta_error=float(np.mean(np.abs(beta_hat - beta_true))),
+            beta_hat=float(np.mean(beta_hat)),
+            beta_true=float(np.mean(beta_true)),
+        )
+        items.append(item)
+    return flight, items

@@ -29,7 +29,7 @@ import numpy as np
 from controllers.base import ControllerContext
 from controllers.registry import controller_class, observer_class
 from uav_mj.allocation import PseudoInverseAllocator
-from uav_mj.config import parse
+from uav_mj.config import parse, to_dict
 from uav_mj.environment import Environment
 from uav_mj.errors import ConfigError, DivergenceError
 from uav_mj.faults import FaultLayer
@@ -65,6 +65,8 @@ class FlightResult:
     divergence: str | None = None
     events: list[tuple[float, str]] = field(default_factory=list)
     model_xml: str = ""
+    #: The observer bank's gains as flown (R filled in from the sensors); None without a bank.
+    observer_gains: dict[str, Any] | None = None
 
 
 def _divider(rate_hz: float, dt: float, key: str, source: str | None) -> int:
@@ -77,6 +79,25 @@ def _divider(rate_hz: float, dt: float, key: str, source: str | None) -> int:
             key=key,
         )
     return round(n)
+
+
+def _observer_noise_from_sensors(gains: Any, sc: Scenario, dt_obs: float) -> Any:
+    """Fill an observer's unset measurement noise (R) from the scenario's sensor model.
+
+    Observers whose gains offer ``with_sensor_noise`` (the EKF bank) get the gyro and
+    accelerometer σ per axis and the sample-and-hold factor (bank samples per sensor sample);
+    values the scenario sets explicitly are kept. The bank's window test is absolute, so an R
+    that does not match the sensors makes it blind (controllers/observers/README.md).
+    """
+    fill = getattr(gains, "with_sensor_noise", None)
+    if fill is None:
+        return gains
+
+    def hold(rate_hz: float | None) -> float:
+        return 1.0 if not rate_hz else max(1.0, 1.0 / (rate_hz * dt_obs))
+
+    gy, ac = sc.sensors.gyro, sc.sensors.accelerometer
+    return fill(gy.std3(), ac.std3(), gyro_hold=hold(gy.rate_hz), acc_hold=hold(ac.rate_hz))
 
 
 def _seed_streams(seed: int) -> tuple[np.random.Generator, ...]:
@@ -145,6 +166,7 @@ class Simulation:
         self.controller = cls(ctx, gains)
 
         self.observer = None
+        self.observer_gains: dict[str, Any] | None = None
         self.obs_div = 0
         if sc.observer.enabled:
             if p.kind != "rotor":
@@ -157,6 +179,8 @@ class Simulation:
             self.obs_div = _divider(sc.observer.rate_hz, dt, "observer.rate_hz", src)
             ocls = observer_class(sc.observer.name)
             og = parse(ocls.Gains, sc.observer.gains, source=src, prefix="observer.gains")
+            og = _observer_noise_from_sensors(og, sc, self.obs_div * dt)
+            self.observer_gains = to_dict(og)
             self.observer = ocls(p, og, self.obs_div * dt)
 
         self.allocator = PseudoInverseAllocator(p.B4, p.ctrl_min, p.ctrl_max)
@@ -381,6 +405,7 @@ class Simulation:
             divergence=reason,
             events=events,
             model_xml=self.model_xml,
+            observer_gains=self.observer_gains,
         )
 
     def _callback_final(self, d: mujoco.MjData) -> None:

@@ -146,11 +146,15 @@ class FaultDecision:
         self._hi = hi[self.fault_class]
 
     def update(self, t: float, g_raw: np.ndarray, nis: np.ndarray,
-               nis_logdet: np.ndarray) -> list[tuple[int, int, int]]:
+               nis_logdet: np.ndarray, observable: np.ndarray | None = None
+               ) -> list[tuple[int, int, int]]:
         """Advance one bank step; return the class changes ``(rotor, old, new)`` it commits.
 
         ``nis`` = νᵀS⁻¹ν and ``nis_logdet`` = νᵀS⁻¹ν + ln|S| per filter (the innovation
-        log-likelihood is −½ nis_logdet − 3 ln 2π).
+        log-likelihood is −½ nis_logdet − 3 ln 2π). ``observable`` (bool per rotor, default
+        all): rotors whose gain the data currently inform (thrust high enough for long
+        enough, see ``EKFBankGains.min_excitation``); the others keep their trusted estimate,
+        so their class cannot change.
         """
         g = self.g
         N = self.n_window
@@ -165,6 +169,10 @@ class FaultDecision:
                 self._buf.sum(axis=1, out=self._sum)
             # mean over the window of νᵀS⁻¹ν below δ²  ⇔  windowed RMS norm below δ
             np.less(self._sum, N * g.delta**2, out=self.consistent)
+            if observable is not None:
+                # an unexcited rotor's gain is unobservable: its filter can explain anything
+                # with it (variance inflated by S), so it is neither trusted nor a candidate
+                self.consistent &= observable
             np.copyto(self.trusted, g_raw, where=self.consistent)
         # log-space accumulation with a per-step floor: bounded by |floor| / (1 − λ), never
         # underflows, and a filter that was wrong for a while can win again. Kept as the

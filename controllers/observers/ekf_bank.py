@@ -88,7 +88,7 @@ shows both agree to 1e-12.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -109,6 +109,15 @@ __all__ = [
 ]
 
 _LOG_2PI = math.log(2.0 * math.pi)
+
+#: Measurement variances of a bank built without a sensor model (σ = 0.005 rad/s, 0.05 m/s²).
+R_OMEGA_DEFAULT = (2.5e-5, 2.5e-5, 2.5e-5)
+R_ACC_DEFAULT = (2.5e-3, 2.5e-3, 2.5e-3)
+#: Smallest variances :meth:`EKFBankGains.with_sensor_noise` sets: the model mismatch that the
+#: bank sees with noise-free sensors in MuJoCo (motor-lag discretisation, the accelerometer's
+#: one-physics-step delay, Euler propagation), measured in docs/seed001.md.
+R_OMEGA_FLOOR = 1.0e-6
+R_ACC_FLOOR = 1.0e-4
 
 
 def _linalg_kernels():
@@ -156,8 +165,13 @@ class EKFBankGains:
         Random-walk noise of g_i per step. 0: the paper's Γ̄ has a zero last row; S adapts.
     q_thrust_rel : float
         Relative 1-σ uncertainty of each other rotor's thrust, through Γ̄ (column i zeroed).
-    r_omega, r_acc : tuple of 3 floats
-        Measurement noise variances of gyro (rad/s)² and accelerometer (m/s²)².
+    r_omega, r_acc : tuple of 3 floats, or None
+        Measurement noise variances of gyro (rad/s)² and accelerometer (m/s²)² per bank sample.
+        None (the default): in a flight, the simulation derives them from the scenario's sensor
+        model (:meth:`with_sensor_noise`: σ² per axis, times the sample-and-hold factor, floored
+        by the model-mismatch levels ``R_OMEGA_FLOOR``/``R_ACC_FLOOR``); a bank built directly
+        uses ``R_OMEGA_DEFAULT``/``R_ACC_DEFAULT`` (σ = 0.005 rad/s, 0.05 m/s²). The window test
+        is absolute, so R must match the real noise or the bank is blind (README).
     p0_omega, p0_acc, p0_gain : float
         Initial variances at ``t_start``. p0_gain is small on purpose: the filter then converges at
         the rate S sets (seed 001 Fig. 5) instead of jumping in one step.
@@ -188,15 +202,22 @@ class EKFBankGains:
         Floor of the hypothesis weights reported in telemetry.
     model_drag : bool
         Use ``params.drag_*`` and the measured velocity in the specific-force prediction.
+    min_excitation : float
+        Observability gate (ours): rotor i's estimate is trusted (and its class may change) only
+        while its modelled thrust has stayed at least this fraction of its nominal hover thrust
+        for a whole ``window``. At zero thrust g_i is unobservable: its variance grows by S per
+        step and the filter can then explain any residual with it; without the gate the rotor
+        opposite a failed one (commanded to zero once yaw is given up) is falsely declared
+        faulty. 0 disables the gate.
     """
 
     S: float = 1.04
     q_omega: tuple[float, float, float] = (1e-7, 1e-7, 1e-7)
-    q_acc: tuple[float, float, float] = (1e-4, 1e-4, 1e-4)
+    q_acc: tuple[float, float, float] = (1e-3, 1e-3, 1e-3)
     q_gain: float = 0.0
     q_thrust_rel: float = 0.0
-    r_omega: tuple[float, float, float] = (2.5e-5, 2.5e-5, 2.5e-5)
-    r_acc: tuple[float, float, float] = (2.5e-3, 2.5e-3, 2.5e-3)
+    r_omega: tuple[float, float, float] | None = None
+    r_acc: tuple[float, float, float] | None = None
     p0_omega: float = 1e-4
     p0_acc: float = 1e-2
     p0_gain: float = 1e-5
@@ -214,6 +235,7 @@ class EKFBankGains:
     loglik_floor: float = -200.0
     prob_floor: float = 1e-9
     model_drag: bool = True
+    min_excitation: float = 0.2
 
     def __post_init__(self) -> None:
         def bad(key: str, why: str, value: object) -> ConfigError:
@@ -223,13 +245,15 @@ class EKFBankGains:
             raise bad("S", "fading factor S must lie in [1, 2]", self.S)
         for key in ("q_omega", "q_acc", "r_omega", "r_acc"):
             v = getattr(self, key)
+            if v is None and key in ("r_omega", "r_acc"):
+                continue
             if len(v) != 3 or min(v) < 0:
                 raise bad(key, "needs 3 non-negative variances", v)
-        if min(self.r_omega) <= 0 or min(self.r_acc) <= 0:
-            raise bad("r_omega/r_acc", "measurement variances must be > 0", (self.r_omega,
-                                                                              self.r_acc))
+        r_om, r_ac = self.measurement_variances()
+        if min(r_om) <= 0 or min(r_ac) <= 0:
+            raise bad("r_omega/r_acc", "measurement variances must be > 0", (r_om, r_ac))
         for key in ("q_gain", "q_thrust_rel", "p0_omega", "p0_acc", "p0_gain", "window",
-                    "confirm_time", "loglik_tau", "t_start"):
+                    "confirm_time", "loglik_tau", "t_start", "min_excitation"):
             if getattr(self, key) < 0:
                 raise bad(key, "must be ≥ 0", getattr(self, key))
         if not 0 < self.beta_gain < self.beta_fail <= 1.0:
@@ -244,6 +268,33 @@ class EKFBankGains:
         lo, hi = self.gain_bounds
         if not lo < self.g0 < hi:
             raise bad("gain_bounds", "must bracket g0", (self.gain_bounds, self.g0))
+
+    def measurement_variances(self) -> tuple[tuple[float, float, float],
+                                             tuple[float, float, float]]:
+        """``(r_omega, r_acc)`` actually used: the set values, else the stand-alone defaults."""
+        r_om = self.r_omega if self.r_omega is not None else R_OMEGA_DEFAULT
+        r_ac = self.r_acc if self.r_acc is not None else R_ACC_DEFAULT
+        return tuple(r_om), tuple(r_ac)  # type: ignore[return-value]
+
+    def with_sensor_noise(self, gyro_std, acc_std, gyro_hold: float = 1.0,
+                          acc_hold: float = 1.0) -> EKFBankGains:
+        """R from the sensor model, for whichever of ``r_omega``/``r_acc`` is unset (None).
+
+        ``gyro_std``, ``acc_std``: per-axis white-noise σ (rad/s, m/s²) of the scenario's
+        sensors. ``*_hold``: bank samples per sensor sample (a sensor slower than the bank
+        repeats its sample, so its noise is no longer white at the bank rate; inflating R by
+        the hold factor keeps the filter from over-trusting the repeats). Each variance is at
+        least the model-mismatch floor (``R_OMEGA_FLOOR``, ``R_ACC_FLOOR``), so noise-free
+        sensors still give a usable window test. Values already set are kept.
+        """
+        kw = {}
+        if self.r_omega is None:
+            kw["r_omega"] = tuple(max(float(s) ** 2 * max(gyro_hold, 1.0), R_OMEGA_FLOOR)
+                                  for s in gyro_std)
+        if self.r_acc is None:
+            kw["r_acc"] = tuple(max(float(s) ** 2 * max(acc_hold, 1.0), R_ACC_FLOOR)
+                                for s in acc_std)
+        return replace(self, **kw) if kw else self
 
     @classmethod
     def from_dict(cls, d: dict) -> EKFBankGains:
@@ -407,7 +458,7 @@ class SingleRotorEKF:
         self.i = i
         self.gains = gains
         self.H = np.hstack([np.eye(6), np.zeros((6, 1))])
-        self.R = np.diag(np.concatenate([gains.r_omega, gains.r_acc]))
+        self.R = np.diag(np.concatenate(gains.measurement_variances()))
         self.Qx = np.diag(np.concatenate([gains.q_omega, gains.q_acc, [gains.q_gain]]))
         self.x = np.zeros(7)
         self.P = np.eye(7)
@@ -501,7 +552,7 @@ class EKFBank:
         self.decision = FaultDecision(self.nu, dt, self.gains)
         g = self.gains
         nu = self.nu
-        self._R = np.concatenate([g.r_omega, g.r_acc])
+        self._R = np.concatenate(g.measurement_variances())
         self._Rmat = np.diag(self._R)
         self._qdiag = np.concatenate([g.q_omega, g.q_acc, [g.q_gain]])
         self._P0 = np.diag([g.p0_omega] * 3 + [g.p0_acc] * 3 + [g.p0_gain])
@@ -521,6 +572,9 @@ class EKFBank:
         self._Z = np.zeros((nu, 8, 6))
         self._zbuf = np.zeros(6)
         self._Qmat = np.diag(self._qdiag)
+        hover = np.asarray(params.hover_ctrl, dtype=float)
+        self._thrust_min = (self.gains.min_excitation * hover
+                            if self.gains.min_excitation > 0 else None)
         self.telemetry_names = tuple(
             f"{what}_{k + 1}"
             for what in ("ghat", "nis_mean", "loglik_rel")
@@ -545,6 +599,8 @@ class EKFBank:
         self._nis_logdet = np.zeros(nu)
         self.events: list[tuple[float, str]] = []
         self._n_steps = 0
+        # excited since (s); −inf: the lag state starts at the first command (steady state)
+        self._excited_since = np.full(nu, -np.inf)
 
     @property
     def est_gain(self) -> np.ndarray:
@@ -584,10 +640,21 @@ class EKFBank:
         z[:3] = meas.omega_b
         z[3:] = meas.acc_b
         self._filter_step6(T6, self.decision.base, z, a_drag)
-        changes = self.decision.update(t, self.x[:, 6], self.nis, self._nis_logdet)
+        observable = self._observable(t, T6[3])
+        changes = self.decision.update(t, self.x[:, 6], self.nis, self._nis_logdet, observable)
         if changes:
             self._apply_changes(t, changes)
         return self._diagnosis()
+
+    def _observable(self, t: float, T_next: np.ndarray) -> np.ndarray | None:
+        """Rotors excited (thrust ≥ ``min_excitation`` × hover) for at least one window."""
+        if self._thrust_min is None:
+            return None
+        low = T_next < self._thrust_min
+        self._excited_since[low] = np.inf
+        fresh = ~low & np.isposinf(self._excited_since)
+        self._excited_since[fresh] = t
+        return t - self._excited_since >= self.gains.window - 1e-9
 
     @property
     def loglik(self) -> np.ndarray:

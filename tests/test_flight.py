@@ -172,3 +172,17 @@ def test_nan_command_is_a_divergence():
     assert res.diverged and "non-finite command" in res.divergence
     assert mujoco.get_mjcb_control() is None
     assert issubclass(DivergenceError, RuntimeError)
+
+
+def test_a_vehicle_that_falls_to_the_floor_is_crashed_and_a_hover_is_not():
+    from uav_mj.metrics import compute_metrics
+
+    fail = [
+        {"actuator": a, "type": "failure", "t0": 0.2} for a in ("rotor1", "rotor2", "rotor3")
+    ]
+    res = Simulation(make_scenario("tilted_hex", sim={"duration_s": 2.5}, faults=fail)).run()
+    m = compute_metrics(res)
+    # three of six rotors dead: the hex drops onto its skids (CoM 0.32 m above them)
+    assert m["crashed"] and not m["diverged"]
+    ok = compute_metrics(Simulation(make_scenario("tilted_hex", sim={"duration_s": 1.0})).run())
+    assert not ok["crashed"]

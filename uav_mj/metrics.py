@@ -33,8 +33,10 @@ def compute_metrics(res: FlightResult) -> dict[str, Any]:
     tilt = tilt_deg(tr["quat_wxyz"]) if len(t) else np.zeros(0)
     dur = float(t[-1]) if len(t) else 0.0
     floor_z = sc.arena.floor_z
+    # on the floor: the CoM within 5 cm of its resting height (skids on the ground), or flipped
+    ground = floor_z + res.rest_height_m + 0.05
     crashed = bool(
-        res.diverged or (len(t) and (tilt.max() > 90.0 or tr["pos_w"][:, 2].min() < floor_z + 0.05))
+        res.diverged or (len(t) and (tilt.max() > 90.0 or tr["pos_w"][:, 2].min() < ground))
     )
     out: dict[str, Any] = {
         "scenario": sc.name,

@@ -65,6 +65,8 @@ class FlightResult:
     divergence: str | None = None
     events: list[tuple[float, str]] = field(default_factory=list)
     model_xml: str = ""
+    #: Height of the CoM above the lowest collision point when level (m): resting on the floor.
+    rest_height_m: float = 0.0
     #: The observer bank's gains as flown (R filled in from the sensors); None without a bank.
     observer_gains: dict[str, Any] | None = None
 
@@ -100,6 +102,20 @@ def _observer_noise_from_sensors(gains: Any, sc: Scenario, dt_obs: float) -> Any
     return fill(gy.std3(), ac.std3(), gyro_hold=hold(gy.rate_hz), acc_hold=hold(ac.rate_hz))
 
 
+def _rest_height(model: mujoco.MjModel, body: int) -> float:
+    """CoM height above the lowest point of the vehicle's collision geoms, level (m)."""
+    d = mujoco.MjData(model)
+    mujoco.mj_forward(model, d)
+    lows = []
+    for g in range(model.ngeom):
+        if model.geom_bodyid[g] != body or not (model.geom_contype[g] or model.geom_conaffinity[g]):
+            continue
+        R = d.geom_xmat[g].reshape(3, 3)
+        c, h = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
+        lows.append(d.geom_xpos[g, 2] + R[2] @ c - np.abs(R[2]) @ h)
+    return float(d.xipos[body, 2] - min(lows)) if lows else 0.0
+
+
 def _seed_streams(seed: int) -> tuple[np.random.Generator, ...]:
     """Independent generators (sensors, wind, controller) from one seed."""
     return tuple(
@@ -130,6 +146,7 @@ class Simulation:
         self.data = mujoco.MjData(m)
         self.body = find_vehicle_body(m)
         self.params = NominalParams.from_model(m, sc.sim.airframe)
+        self.rest_height = _rest_height(m, self.body)
         p = self.params
         rng_sensors, rng_wind, self.rng_ctrl = _seed_streams(sc.sim.seed)
 
@@ -406,6 +423,7 @@ class Simulation:
             events=events,
             model_xml=self.model_xml,
             observer_gains=self.observer_gains,
+            rest_height_m=self.rest_height,
         )
 
     def _callback_final(self, d: mujoco.MjData) -> None:

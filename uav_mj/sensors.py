@@ -34,6 +34,16 @@ from uav_mj.errors import ConfigError
 from uav_mj.rotations import quat_to_rpy
 from uav_mj.types import Measurement
 
+#: Slices of :attr:`SensorSuite.buffer` → the Measurement fields / trace ``meas_*`` arrays.
+MEAS_LAYOUT = {
+    "meas_omega_b": slice(0, 3),
+    "meas_acc_b": slice(3, 6),
+    "meas_pos_w": slice(6, 9),
+    "meas_vel_w": slice(9, 12),
+    "meas_quat_wxyz": slice(12, 16),
+    "meas_euler_rpy": slice(16, 19),
+}
+
 SENSOR_NAMES = {
     "gyro": "body_gyro",
     "accelerometer": "body_linacc",
@@ -131,6 +141,11 @@ class SensorSuite:
         self._noise = np.empty((0, 15))
         self._noise_list: list[list[float]] = []
         self._k = 0
+
+    @property
+    def buffer(self) -> np.ndarray:
+        """The held values, layout ``MEAS_LAYOUT`` (what the recorder copies in one go)."""
+        return self._buf
 
     def reset(self) -> None:
         self._rng.bit_generator.state = self._seed_state

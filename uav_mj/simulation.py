@@ -215,6 +215,13 @@ class Simulation:
         if self.observer is not None:
             self.trace.names["obs_telemetry_names"] = list(self.observer.telemetry_names)
         self.trace.names["actuator_names"] = list(p.actuator_names)
+        # what the recorder copies each control step (constant series are filled once)
+        self._rec_faults = bool(sc.faults)
+        self._rec_wind = self.env.has_wind
+        self._rec_tel = len(getattr(self.controller, "telemetry_names", ())) > 0
+        self._rec_obs_tel = self.observer is not None and len(self.observer.telemetry_names) > 0
+        self.trace.constant("fault_gain", 1.0)
+        self.trace.constant("wind_w", np.asarray(sc.wind.mean_w, dtype=float))
         self._ref = ReferenceSample()
         self._diag: Diagnosis | None = None
         self._u = np.zeros(p.nu)
@@ -311,29 +318,26 @@ class Simulation:
         A["t"][j] = t
         A["pos_w"][j] = d.qpos[0:3]
         A["quat_wxyz"][j] = d.qpos[3:7]
-        A["vel_w"][j] = d.qvel[0:3]
-        A["omega_b"][j] = d.qvel[3:6]
+        # packed blocks, split into the contract's named arrays by Trace.finalize
+        A["_qvel"][j] = d.qvel
+        A["_meas"][j] = self.sensors.buffer
         A["ref_pos_w"][j] = ref.pos_w
         A["ref_vel_w"][j] = ref.vel_w
         A["ref_yaw"][j] = ref.yaw
         A["desired_rpy"][j] = self.controller.desired_rpy
         A["wrench_cmd"][j] = wrench
         A["thrust_cmd"][j] = d.ctrl
-        A["fault_gain"][j] = self.faults.gain
-        A["fault_bias"][j] = self.faults.bias
-        A["wind_w"][j] = self.env.wind_w
-        A["meas_pos_w"][j] = meas.pos_w
-        A["meas_vel_w"][j] = meas.vel_w
-        A["meas_euler_rpy"][j] = meas.euler_rpy
-        A["meas_omega_b"][j] = meas.omega_b
-        A["meas_acc_b"][j] = meas.acc_b
-        tel = getattr(self.controller, "telemetry", None)
-        if tel is not None and len(tel):
-            A["ctrl_telemetry"][j] = tel
+        if self._rec_faults:
+            A["fault_gain"][j] = self.faults.gain
+            A["fault_bias"][j] = self.faults.bias
+        if self._rec_wind:
+            A["wind_w"][j] = self.env.wind_w
+        if self._rec_tel:
+            A["ctrl_telemetry"][j] = self.controller.telemetry
         if self._diag is not None:
             A["est_gain"][j] = self._diag.est_gain
             A["fault_class"][j] = self._diag.fault_class
-            if len(A["obs_telemetry"][j]):
+            if self._rec_obs_tel:
                 A["obs_telemetry"][j] = self.observer.telemetry
 
     # ------------------------------------------------------------------------------------

@@ -52,16 +52,31 @@ class Trace:
         for name, (shape, _) in schema(nu, n_tel, n_obs_tel).items():
             dtype = np.int8 if name == "fault_class" else float
             self.arrays[name] = np.zeros((n_max, *shape), dtype=dtype)
+        # packed per-step blocks (one copy each), unpacked by finalize
+        self.arrays["_qvel"] = np.zeros((n_max, 6))
+        self.arrays["_meas"] = np.zeros((n_max, 19))
         self.arrays["est_gain"][:] = np.nan
         self.arrays["fault_class"][:] = -1
         self.names: dict[str, list[str]] = {}
+
+    def constant(self, name: str, value: float | np.ndarray) -> None:
+        """Prefill a series the recorder only writes when it can change."""
+        self.arrays[name][:] = value
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.arrays[name][: self.n]
 
     def finalize(self) -> dict[str, np.ndarray]:
         """Arrays truncated to the samples actually recorded (copies)."""
-        out = {k: v[: self.n].copy() for k, v in self.arrays.items()}
+        from uav_mj.sensors import MEAS_LAYOUT
+
+        out = {k: v[: self.n].copy() for k, v in self.arrays.items() if not k.startswith("_")}
+        qvel = self.arrays["_qvel"][: self.n]
+        out["vel_w"], out["omega_b"] = qvel[:, :3].copy(), qvel[:, 3:].copy()
+        meas = self.arrays["_meas"][: self.n]
+        for name, sl in MEAS_LAYOUT.items():
+            if name in out:
+                out[name] = meas[:, sl].copy()
         # derived from the logged quaternion once, not in the physics loop
         out["euler_rpy"] = quat_to_rpy_array(out["quat_wxyz"]) if self.n else out["euler_rpy"]
         for k, names in self.names.items():

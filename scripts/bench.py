@@ -69,6 +69,52 @@ def bench_scenario(sc, repeats: int = 3) -> dict:
     }
 
 
+def component_profile(sc, n: int = 3000) -> dict[str, float]:
+    """µs per call of each piece of the control callback, on a flight's mid-course state.
+
+    The flight is run once, then each component is timed in isolation on the final state
+    (best of 3 × ``n`` calls), which is what the per-step budget is made of.
+    """
+    import timeit
+
+    sim = Simulation(sc)
+    res = sim.run()
+    d = sim.data
+    meas = sim.sensors.read(d.time, 0)
+    ref = sim._ref
+    sim.reference.sample(d.time, ref)
+
+    def best(f) -> float:
+        return min(timeit.repeat(f, number=n, repeat=3)) / n * 1e6
+
+    out = {
+        "MuJoCo mj_step (no callback)": bare_mujoco_us(sim.model, 5000),
+        "fault layer": best(lambda: sim.faults.apply(d.time)),
+        "environment (drag, wind, disturbances)": best(lambda: sim.env.apply(d.time)),
+        "sensors": best(lambda: sim.sensors.read(d.time, 0)),
+        "reference": best(lambda: sim.reference.sample(d.time, ref)),
+    }
+    diag = sim.diagnosis
+    out["controller compute"] = best(lambda: sim.controller.compute(d.time, meas, ref, diag))
+    if sim.controller.output == "wrench":
+        w = res.trace["wrench_cmd"][-1].copy()
+        out["allocation"] = best(lambda: sim.allocator.allocate(w, out=sim._u))
+    if sim.observer is not None:
+        u = res.trace["thrust_cmd"][-1].copy()
+        out["observer bank step"] = best(lambda: sim.observer.step(d.time, meas, u))
+
+    def rec():
+        sim._j = 0
+        sim._record(d.time, d, ref, meas, res.trace["wrench_cmd"][-1])
+
+    out["recorder"] = best(rec)
+    out["rates: control / observer (Hz)"] = (
+        sc.controller.rate_hz,
+        sc.observer.rate_hz if sc.observer.enabled else 0.0,
+    )
+    return out
+
+
 def flight_cases(duration: float) -> list[tuple[str, object]]:
     cases = []
     for af in ("pixhawk_quad", "tilted_hex", "wrench_quad"):
@@ -126,6 +172,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--rotorpy", action="store_true", help="also fly RotorPy's SE3 hover")
     ap.add_argument(
+        "--profile", action="store_true", help="µs per callback component for each flight"
+    )
+    ap.add_argument(
         "--rotorpy-python",
         default=None,
         help="a Python interpreter that has rotorpy installed (default: this one)",
@@ -151,6 +200,14 @@ def main(argv: list[str] | None = None) -> int:
                 f"| {label}{flag} | {r['us_per_step']:.1f} | {r['bare_us']:.2f} | "
                 f"{r['ratio']:.1f}× | {r['rtf']:.0f}× |"
             )
+    if a.profile and "flights" in sections:
+        for label, sc in flight_cases(duration):
+            prof = component_profile(sc)
+            rates = prof.pop("rates: control / observer (Hz)")
+            print(f"\nprofile: {label} (control {rates[0]:g} Hz, observer {rates[1]:g} Hz)")
+            print("| component | µs per call |\n|---|---:|")
+            for k, v in prof.items():
+                print(f"| {k} | {v:.1f} |")
     if "render" in sections:
         try:
             from uav_mj.render import benchmark_fps

@@ -32,7 +32,10 @@ class ArenaSpec:
 
     floor_z: float = field(default=-1.0, metadata=rng(doc="m; the flights start in the air"))
     floor_size: float = field(default=20.0, metadata=rng(gt=0))
-    reference_markers: int = field(default=80, metadata=rng(ge=0, doc="spheres on the path"))
+    #: Marker spheres on the reference path, as model geoms (for MuJoCo's own viewer). Off by
+    #: default: even without contacts each static geom costs MuJoCo's collision pipeline time
+    #: (80 spheres: 3.7 → 6.2 µs per step on the quad), and our video draws the path itself.
+    reference_markers: int = field(default=0, metadata=rng(ge=0, doc="spheres on the path"))
     wind_indicator: bool = True
 
 

@@ -345,11 +345,15 @@ def test_ekf_equals_plain_kalman_filter_on_linear_model():
         assert np.max(np.abs(PP - bank.P)) < 1e-12 * np.abs(PP).max()
 
 
-def test_bank_equals_per_filter_loop():
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_bank_equals_per_filter_loop(backend):
+    if backend == "numba":
+        pytest.importorskip("numba")
     P = hex_params(drag_angular=(0.01, 0.01, 0.03))
-    G = EKFBankGains(q_thrust_rel=0.02, q_gain=1e-6)
+    G = EKFBankGains(q_thrust_rel=0.02, q_gain=1e-6, backend=backend)
     dt = 0.002
     bank = EKFBank(P, G, dt)
+    assert bank.backend == backend
     refs = [SingleRotorEKF(bank.model, i, G) for i in range(6)]
     rng = np.random.default_rng(1)
     om0, acc0 = np.array([0.3, -0.2, 0.5]), np.array([0.1, 0.0, 9.8])

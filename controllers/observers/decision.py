@@ -42,6 +42,21 @@ HEALTHY, GAIN_FAULT, FAILURE = 0, 1, 2
 _LOG_2PI = math.log(2.0 * math.pi)
 CLASS_NAMES = ("healthy", "gain fault", "failure")
 
+#: :mod:`controllers.observers._kernel`, imported by the first decision that uses it
+_kernel = None
+
+
+def _numba_kernel():
+    """The compiled kernels' module, or None where numba is not importable."""
+    global _kernel
+    if _kernel is None:
+        from controllers.observers import _kernel as kernel
+
+        if not kernel.available():
+            return None
+        _kernel = kernel
+    return _kernel
+
 
 class DecisionGains(Protocol):
     """The fields of :class:`controllers.observers.ekf_bank.EKFBankGains` the decision reads."""
@@ -96,6 +111,12 @@ class FaultDecision:
         # floor on −½(nis + ln|S|) − 3 ln 2π  ⇔  cap on nis + ln|S|
         self._dev_cap = -2.0 * (gains.loglik_floor + 3.0 * _LOG_2PI)
         self._g_all_healthy = 1.0 - (gains.beta_gain + gains.hysteresis)
+        # the every-step part compiled (``_kernel.decision_accumulate``, equal bit for bit) where
+        # the gains ask for it (EKFBankGains.backend) and numba is importable
+        self._use_kernel = (getattr(gains, "backend", "numpy") != "numpy"
+                            and _numba_kernel() is not None)
+        self._n_delta2 = self.n_window * gains.delta**2
+        self._all_observable = np.ones(nu, dtype=bool)
         self.reset()
 
     def reset(self) -> None:
@@ -156,6 +177,8 @@ class FaultDecision:
         enough, see ``EKFBankGains.min_excitation``); the others keep their trusted estimate,
         so their class cannot change.
         """
+        if self._use_kernel:
+            return self._update_kernel(t, g_raw, nis, nis_logdet, observable)
         g = self.g
         N = self.n_window
         j = self._k % N
@@ -197,6 +220,24 @@ class FaultDecision:
                 self.isolated = int(np.argmax(np.where(self._faulty, beta, -np.inf)))
             return []
         return self._transitions(t, beta)
+
+    def _update_kernel(self, t: float, g_raw: np.ndarray, nis: np.ndarray,
+                       nis_logdet: np.ndarray, observable: np.ndarray | None
+                       ) -> list[tuple[int, int, int]]:
+        """:meth:`update` with its every-step part compiled; the transitions stay in Python."""
+        code = _kernel.decision_accumulate(
+            self._buf, self._sum, self._k, nis, nis_logdet, self._n_delta2,
+            self._all_observable if observable is None else observable, observable is not None,
+            self.consistent, self.trusted, g_raw, self._dev, self._lam, self._dev_cap,
+            self._n_faulty, self._n_pending, self._g_all_healthy, self._faulty, self.base,
+            self._lo, self._hi)
+        self._k += 1
+        self._wsum = self._wsum * self._lam + 1.0
+        if code == _kernel.TRANSITIONS:
+            return self._transitions(t, 1.0 - self.trusted)
+        if code >= 0:
+            self.isolated = code
+        return []
 
     def _transitions(self, t: float, beta: np.ndarray) -> list[tuple[int, int, int]]:
         g = self.g

@@ -82,13 +82,16 @@ Speed
 exploits the structure: Φ's a-columns are zero, H = [I₆ 0] so S = P⁻[:6, :6] + R, K = P⁻[:, :6] S⁻¹,
 and the Joseph product is expanded with H's structure (exactly, no optimality assumption).
 :class:`SingleRotorEKF` is the plain reference implementation with full matrices; a unit test
-shows both agree to 1e-12.
+shows both agree to 1e-12. With numba installed (``EKFBankGains.backend``, default "auto"), the
+same step runs as the compiled loops of :mod:`controllers.observers._kernel` (≈ 10× faster,
+equal to the numpy path to 1e-12, tests/test_ekf_kernel.py).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
+from typing import Literal
 
 import numpy as np
 
@@ -109,6 +112,22 @@ __all__ = [
 ]
 
 _LOG_2PI = math.log(2.0 * math.pi)
+
+#: :mod:`controllers.observers._kernel`, imported by the first bank that uses it (importing numba
+#: costs ≈ 0.3 s, which processes without such a bank do not pay)
+_kernel = None
+
+
+def _numba_kernel():
+    """The compiled kernels' module, or None where numba is not importable."""
+    global _kernel
+    if _kernel is None:
+        from controllers.observers import _kernel as kernel
+
+        if not kernel.available():
+            return None
+        _kernel = kernel
+    return _kernel
 
 #: Measurement variances of a bank built without a sensor model (σ = 0.005 rad/s, 0.05 m/s²).
 R_OMEGA_DEFAULT = (2.5e-5, 2.5e-5, 2.5e-5)
@@ -209,6 +228,10 @@ class EKFBankGains:
         step and the filter can then explain any residual with it; without the gate the rotor
         opposite a failed one (commanded to zero once yaw is given up) is falsely declared
         faulty. 0 disables the gate.
+    backend : "auto", "numpy" or "numba"
+        Implementation of the per-step filter algebra: the batched numpy path, or the compiled
+        kernel of :mod:`controllers.observers._kernel` (same results to 1e-12, ≈ 10× faster;
+        needs the ``fast`` extra). "auto": numba when importable.
     """
 
     S: float = 1.04
@@ -236,6 +259,7 @@ class EKFBankGains:
     prob_floor: float = 1e-9
     model_drag: bool = True
     min_excitation: float = 0.2
+    backend: Literal["auto", "numpy", "numba"] = "auto"
 
     def __post_init__(self) -> None:
         def bad(key: str, why: str, value: object) -> ConfigError:
@@ -268,6 +292,8 @@ class EKFBankGains:
         lo, hi = self.gain_bounds
         if not lo < self.g0 < hi:
             raise bad("gain_bounds", "must bracket g0", (self.gain_bounds, self.g0))
+        if self.backend not in ("auto", "numpy", "numba"):
+            raise bad("backend", "must be 'auto', 'numpy' or 'numba'", self.backend)
 
     def measurement_variances(self) -> tuple[tuple[float, float, float],
                                              tuple[float, float, float]]:
@@ -575,6 +601,16 @@ class EKFBank:
         hover = np.asarray(params.hover_ctrl, dtype=float)
         self._thrust_min = (self.gains.min_excitation * hover
                             if self.gains.min_excitation > 0 else None)
+        kernel = _numba_kernel() if g.backend != "numpy" else None
+        if g.backend == "numba" and kernel is None:
+            raise ConfigError("backend 'numba' needs numba (pip install 'uav-mj[fast]')",
+                              key="observer.gains.backend")
+        #: "numpy" or "numba": the implementation of the filter step in use
+        self.backend = "numpy" if kernel is None else "numba"
+        self._kconst = None if kernel is None else kernel.bank_constants(self)
+        self._no_drag = np.zeros(3)
+        self._drag = np.zeros(3)
+        self._obs = np.ones(nu, dtype=bool)
         self.telemetry_names = tuple(
             f"{what}_{k + 1}"
             for what in ("ghat", "nis_mean", "loglik_rel")
@@ -633,7 +669,12 @@ class EKFBank:
             self.start(meas.omega_b, meas.acc_b)
             return self._diagnosis()
         if self._use_drag:
-            a_drag = drag_specific_force(self.model, meas.vel_w, meas.quat_wxyz)
+            if self.backend == "numba":
+                m, a_drag = self.model, self._drag
+                _kernel.drag_specific_force_into(a_drag, m.drag_lin, m.drag_quad, m.mass,
+                                                 meas.vel_w, meas.quat_wxyz)
+            else:
+                a_drag = drag_specific_force(self.model, meas.vel_w, meas.quat_wxyz)
         else:
             a_drag = None
         z = self._zbuf
@@ -650,6 +691,10 @@ class EKFBank:
         """Rotors excited (thrust ≥ ``min_excitation`` × hover) for at least one window."""
         if self._thrust_min is None:
             return None
+        if self.backend == "numba":  # in place, into a buffer reused every step
+            _kernel.observable_into(t, T_next, self._thrust_min, self._excited_since,
+                                    self.gains.window, self._obs)
+            return self._obs
         low = T_next < self._thrust_min
         self._excited_since[low] = np.inf
         fresh = ~low & np.isposinf(self._excited_since)
@@ -676,7 +721,17 @@ class EKFBank:
         (S Φ P Φᵀ = (√S Φ) P (√S Φ)ᵀ); the rate Jacobian and the gyroscopic term come from one
         product with the constant map ``G``; the prediction is written straight into ``x``;
         one product with the stacked ``[P⁻Hᵀ; νᵀ]`` gives K H P⁻, the correction K ν and νᵀS⁻¹ν.
+        With ``backend == "numba"`` the compiled kernel does the same in place.
         """
+        if self.backend == "numba":
+            self._n_steps += 1
+            if a_drag is None:
+                a_drag, use_drag = self._no_drag, False
+            else:
+                use_drag = True
+            _kernel.filter_step6(self.x, self.P, self._Phi, self.nis, self._nis_logdet, T6, base,
+                                 z, a_drag, use_drag, self._n_steps & 7 == 0, *self._kconst)
+            return
         g = self.gains
         x, P, Phi, Z = self.x, self.P, self._Phi, self._Z
         d = x[:, 6] - base  # each filter's own gain relative to what the others assume

@@ -43,7 +43,7 @@ import math
 
 import numpy as np
 
-try:  # numba is an optional extra (``pip install uav-mj[fast]``)
+try:  # numba is a dependency; without it the bank falls back to its numpy path
     import numba
 except ImportError:  # pragma: no cover - depends on the environment
     numba = None

@@ -231,7 +231,7 @@ class EKFBankGains:
     backend : "auto", "numpy" or "numba"
         Implementation of the per-step filter algebra: the batched numpy path, or the compiled
         kernel of :mod:`controllers.observers._kernel` (same results to 1e-12, ≈ 10× faster;
-        needs the ``fast`` extra). "auto": numba when importable.
+        needs numba, a dependency). "auto": numba when importable.
     """
 
     S: float = 1.04
@@ -603,7 +603,7 @@ class EKFBank:
                             if self.gains.min_excitation > 0 else None)
         kernel = _numba_kernel() if g.backend != "numpy" else None
         if g.backend == "numba" and kernel is None:
-            raise ConfigError("backend 'numba' needs numba (pip install 'uav-mj[fast]')",
+            raise ConfigError("backend 'numba' needs numba (pip install numba)",
                               key="observer.gains.backend")
         #: "numpy" or "numba": the implementation of the filter step in use
         self.backend = "numpy" if kernel is None else "numba"

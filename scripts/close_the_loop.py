@@ -16,8 +16,8 @@
     without its gain fault). The cascaded PID on the nominal allocation, the backstepping SMC
     without reconfiguration, with the paper's reconfiguration as printed (yaw free) and with our
     yaw-rate damping in the null space (the scenario's setting). Table: crashed (the metrics'
-    flag: flipped or through the floor), fell (our check: the CoM came down to the airframe's
-    resting height on its landing gear, read from the model), max tilt, roll/pitch extremes after
+    flag: diverged, flipped, or on the floor), fell (the same floor test with its time: the CoM
+    came down to the airframe's resting height on its landing gear, read from the model), max tilt, roll/pitch extremes after
     the failure, altitude loss, final position error.
 
 Writes ``DIR/closed_loop.md`` and ``DIR/closed_loop.json`` (default ``runs/closed_loop``) and the
@@ -256,7 +256,7 @@ def _quad_md(quad: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
 def _hex_md(hexr: list[dict[str, Any]]) -> list[str]:
     L = [f"## (b) Tilted hex, rotor 5 fails at {T_FAIL_HEX:g} s of a 2 m hover "
           "(3.2–4.0 m/s wind)", "",
-          "crashed: the metrics' flag (tilt > 90° or CoM below floor + 5 cm). fell: the CoM came "
+          "crashed: the metrics' flag (diverged, tilt > 90°, or on the floor). fell: the CoM came "
           f"within 5 cm of its resting height on the landing gear "
           f"({hexr[0]['rest_height_m']:.3f} m above the floor, from the model's collision "
           "geometry), i.e. the hex hit the ground.", "",

@@ -250,9 +250,9 @@ def test_close_the_loop_hex_pid_falls_reconfigured_holds(tmp_path):
     """Rotor 5 fails at 1 s: the PID (nominal allocation) loses 1.6 m and hits the floor while
     spinning; the reconfigured backstepping SMC (bank + yaw-rate damping) keeps |φ|, |θ| < 12°.
 
-    The metrics' ``crashed`` flag (flip, or the CoM within 5 cm of the floor) does not see the
-    PID's fall: the hex's CoM rests 0.32 m above the floor on its skids; ``fell`` compares with
-    that resting height (read from the model's collision geometry).
+    The hex's CoM rests 0.32 m above the floor on its skids; ``fell`` and the metrics'
+    ``crashed`` flag both compare with that resting height (read from the model's collision
+    geometry), so the PID's fall is a crash.
     """
     cl = _script("close_the_loop")
     assert cl.main(["--quick", "--sets", "--out", str(tmp_path), "--jobs", "1"]) == 0
@@ -260,7 +260,7 @@ def test_close_the_loop_hex_pid_falls_reconfigured_holds(tmp_path):
     rows = {r["case"]: r for r in s["hex"]}
     pid, rec = rows["pid"], rows["bsmc_damped"]
     assert pid["rest_height_m"] == pytest.approx(0.32, abs=0.01)
-    assert pid["fell"] and pid["altitude_loss_m"] > 1.2
+    assert pid["fell"] and pid["crashed"] and pid["altitude_loss_m"] > 1.2
     assert abs(pid["yaw_rate_final"]) > 5.0  # spinning, no yaw authority left
     assert not rec["crashed"] and not rec["fell"]
     assert rec["altitude_loss_m"] < 0.3 and rec["max_tilt_deg"] < 12.0

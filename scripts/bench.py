@@ -164,6 +164,7 @@ def rotorpy_line(python: str | None, ours: dict[str, float]) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short flights (CI smoke run)")
+    ap.add_argument("--duration", type=float, default=None, help="flight length, s")
     ap.add_argument(
         "--only",
         choices=("flights", "render", "campaign", "rotorpy"),
@@ -183,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     sections = set(a.only or ("flights", "render", "campaign"))
     if a.rotorpy:
         sections.add("rotorpy")
-    duration = 1.0 if a.quick else 5.0
+    duration = a.duration or (1.0 if a.quick else 5.0)
     ours_rtf: dict[str, float] = {}
     print(
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "

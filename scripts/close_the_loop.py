@@ -17,8 +17,8 @@
     without reconfiguration, with the paper's reconfiguration as printed (yaw free) and with our
     yaw-rate damping in the null space (the scenario's setting). Table: crashed (the metrics'
     flag: diverged, flipped, or on the floor), fell (the same floor test with its time: the CoM
-    came down to the airframe's resting height on its landing gear, read from the model), max tilt, roll/pitch extremes after
-    the failure, altitude loss, final position error.
+    came down to the airframe's resting height on its landing gear, read from the model), max
+    tilt, roll/pitch extremes after the failure, altitude loss, final position error.
 
 Writes ``DIR/closed_loop.md`` and ``DIR/closed_loop.json`` (default ``runs/closed_loop``) and the
 figures ``quad_estimated.png``, ``hex_failure.png``. ``docs/seed001.md`` "Closing the loop"

@@ -24,17 +24,12 @@ import mujoco
 import numpy as np
 
 from uav_mj.scenario import load_scenario, scenario_from_dict
+from uav_mj.sensors import PIXHAWK_MOCAP_NOISE
 from uav_mj.simulation import Simulation
 
 REPO = Path(__file__).resolve().parent.parent
 
-NOISE = {
-    "gyro": {"noise_std": 0.003},
-    "accelerometer": {"noise_std": 0.03},
-    "attitude": {"noise_std": 0.002},
-    "position": {"noise_std": 0.001, "rate_hz": 100.0},
-    "velocity": {"noise_std": 0.005, "rate_hz": 100.0},
-}
+NOISE = PIXHAWK_MOCAP_NOISE
 
 
 def bare_mujoco_us(model: mujoco.MjModel, steps: int = 20000) -> float:

@@ -28,7 +28,6 @@ quotes ``python scripts/close_the_loop.py --out docs/figures/closed_loop``.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -46,6 +45,7 @@ import numpy as np
 
 from uav_mj.analysis import convergence_time
 from uav_mj.metrics import compute_metrics, tilt_deg
+from uav_mj.outputs import write_json
 from uav_mj.scenario import load_scenario
 from uav_mj.simulation import Simulation
 
@@ -332,18 +332,6 @@ def _hex_figure(plt, hexr: list[dict[str, Any]], out: Path) -> Path:
     return p
 
 
-def _json_safe(x: Any) -> Any:
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, np.generic):
-        return _json_safe(x.item())
-    return x
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default="runs/closed_loop",
@@ -384,7 +372,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         for k, rows in quad.items()},
                "hex": [{k: v for k, v in r.items() if k not in ("t", "tilt", "z")}
                        for r in hexr]}
-    (out / "closed_loop.json").write_text(json.dumps(_json_safe(summary), indent=1) + "\n")
+    write_json(out / "closed_loop.json", summary)
     for p in figures(quad, hexr, out):
         print(f"  wrote {p}")
     print(f"  wrote {out / 'closed_loop.md'} ({time.perf_counter() - t_wall:.1f} s)")

@@ -40,7 +40,6 @@ t = 4 s. Every number ``docs/seed000.md`` quotes comes from
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import shutil
@@ -62,7 +61,7 @@ import numpy as np
 from controllers.rgftsmc import reaching_time
 from controllers.smc import exponential_reaching_time, gftsm_settling_time
 from uav_mj.analysis import convergence_time, rmse, total_variation_rate
-from uav_mj.outputs import write_run
+from uav_mj.outputs import write_json, write_run
 from uav_mj.scenario import Scenario, load_scenario
 from uav_mj.simulation import FlightResult, Simulation
 from uav_mj.trace import load_trace
@@ -621,16 +620,6 @@ def figures(scen: str, traces: dict[str, dict[str, np.ndarray]], labels: dict[st
 # ------------------------------------------------------------------------------- main
 
 
-def _json_safe(x: Any) -> Any:
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _json_safe(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_json_safe(v) for v in x]
-    return x
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="runs/s000", help="output folder (default runs/s000)")
@@ -695,7 +684,7 @@ def main(argv: list[str] | None = None) -> int:
                 "figures": [p.name for p in figs],
             }
         (out / "table.md").write_text("\n".join(all_lines))
-        (out / "table.json").write_text(json.dumps(_json_safe(summary), indent=1) + "\n")
+        write_json(out / "table.json", summary)
     finally:
         if a.no_runs:
             shutil.rmtree(tmp, ignore_errors=True)

@@ -33,7 +33,6 @@ Every number ``docs/seed001.md`` quotes comes from this script:
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -52,6 +51,7 @@ import numpy as np
 
 from uav_mj.analysis import convergence_time
 from uav_mj.metrics import compute_metrics
+from uav_mj.outputs import write_json
 from uav_mj.scenario import _set_dotted, parse_override, scenario_from_dict
 from uav_mj.simulation import Simulation
 
@@ -323,17 +323,6 @@ def _first_event(events: list[tuple[float, str]], t0: float, text: str) -> float
     return math.nan
 
 
-def recovery_time(t: np.ndarray, err: np.ndarray, t0: float, band: float) -> float:
-    """Time after ``t0`` from which ``err`` stays ≤ ``band`` to the end of the samples given
-    (0: never above it; NaN: still above it at the end)."""
-    bad = np.flatnonzero(err > band)
-    if not len(bad):
-        return 0.0
-    if bad[-1] == len(err) - 1:
-        return math.nan
-    return float(t[bad[-1] + 1] - t0)
-
-
 def flight_rows(r: dict[str, Any]) -> list[dict[str, Any]]:
     """Per fault of a flight: detection and reconfiguration times and the attitude response.
 
@@ -370,7 +359,7 @@ def flight_rows(r: dict[str, Any]) -> list[dict[str, Any]]:
         dev = np.abs(e[w] - e_pre).max(axis=0)
         jump = (t >= t0) & (t < t0 + 0.5)
         tw, ew = t[w], err[w]
-        rec = recovery_time(tw, ew, t0, ATT_BAND)
+        rec = convergence_time(tw, ew, ATT_BAND, t_from=t0)
         if f["type"] == "failure":
             rc = _first_event(r["ctrl_events"], t0, "removed") - t0
         else:
@@ -405,7 +394,7 @@ def flight_rows(r: dict[str, Any]) -> list[dict[str, Any]]:
             "dev_at_detection_deg": at_det,
             "saturated_rotors": saturated,
             "recovery_s": rec,
-            "recovery_by_band_s": {f"{b:g}": recovery_time(tw, ew, t0, b)
+            "recovery_by_band_s": {f"{b:g}": convergence_time(tw, ew, b, t_from=t0)
                                    for b in sorted((*OTHER_BANDS, ATT_BAND))},
             "track_err_max_deg": float(ew.max()),
             "yaw_drift_deg": float(e[w, 2][-1] - e[w, 2][0]),
@@ -650,18 +639,6 @@ def write_table(summary: dict[str, Any], path: Path, note: str) -> None:
     path.write_text("\n".join(L) + "\n")
 
 
-def _json_safe(x: Any) -> Any:
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, np.generic):
-        return _json_safe(x.item())
-    return x
-
-
 def summarise(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
     fig5 = [convergence_row(res[k]) for k in res if k.startswith("fig5_")]
     flight_labels = {k: res[k]["case"].label for k in ("fig9", "fig10", "flight", "flight_paper")
@@ -715,7 +692,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     note = "noise seed 0 (observer cases), 1 (flights); " + (
         "--quick" if a.quick else "full run")
     write_table(summary, out / "table.md", note)
-    (out / "table.json").write_text(json.dumps(_json_safe(summary), indent=1) + "\n")
+    write_json(out / "table.json", summary)
     for p in figures(res, out):
         print(f"  wrote {p}")
     print(f"  wrote {out / 'table.md'} ({time.perf_counter() - t_wall:.1f} s)")

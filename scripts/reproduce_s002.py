@@ -24,7 +24,6 @@ Every number ``docs/seed002.md`` quotes comes from this script:
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -42,6 +41,7 @@ import numpy as np
 
 from controllers.smc import ftsmc_reaching_time, nonsingular_gains, nonsingular_power
 from uav_mj.analysis import StepMetrics, convergence_time, step_metrics, total_variation_rate
+from uav_mj.outputs import write_json
 from uav_mj.scenario import load_scenario
 from uav_mj.simulation import FlightResult, Simulation
 
@@ -683,18 +683,6 @@ def write_sweep(rows: list[dict[str, Any]], path: Path) -> None:
 # ------------------------------------------------------------------------------- main
 
 
-def _json_safe(x: Any) -> Any:
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, np.generic):
-        return _json_safe(x.item())
-    return x
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default="runs/s002", help="output folder (default runs/s002)")
@@ -720,7 +708,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     note = (f"durations: {results['sat-noise']['duration_s']:g} s step, "
             f"{results['sat-noise-loss']['duration_s']:g} s loss; noise seed 0")
     write_table(results, out / "table.md", note)
-    (out / "table.json").write_text(json.dumps(_json_safe(results), indent=1) + "\n")
+    write_json(out / "table.json", results)
     for p in figures(traces, results, out):
         print(f"  wrote {p}")
     print(f"  wrote {out / 'table.md'}")
@@ -732,7 +720,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             rows = [sweep_one(item) for item in SWEEP]
         write_sweep(rows, out / "sweep.md")
-        (out / "sweep.json").write_text(json.dumps(_json_safe(rows), indent=1) + "\n")
+        write_json(out / "sweep.json", rows)
         print(f"  wrote {out / 'sweep.md'}")
     print(f"reproduce_s002: done in {time.perf_counter() - t_wall:.1f} s")
     return 0

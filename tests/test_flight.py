@@ -8,18 +8,13 @@ import pytest
 
 from tests.conftest import make_scenario
 from uav_mj.errors import DivergenceError
+from uav_mj.sensors import PIXHAWK_MOCAP_NOISE
 from uav_mj.simulation import Simulation
 
 pytestmark = pytest.mark.integration
 
-#: Pixhawk-class IMU and motion-capture noise (README "Sensors")
-NOISE = {
-    "gyro": {"noise_std": 0.003},
-    "accelerometer": {"noise_std": 0.03},
-    "attitude": {"noise_std": 0.002},
-    "position": {"noise_std": 0.001, "rate_hz": 100.0},
-    "velocity": {"noise_std": 0.005, "rate_hz": 100.0},
-}
+#: Pixhawk-class IMU and motion-capture noise (README "Scenario format")
+NOISE = PIXHAWK_MOCAP_NOISE
 AIRFRAMES = ("pixhawk_quad", "tilted_hex", "wrench_quad")
 
 

@@ -7,20 +7,33 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from uav_mj.metrics import compute_metrics
 from uav_mj.scenario import dump_scenario
 from uav_mj.simulation import FlightResult
 from uav_mj.trace import save_trace
 
 
-def _json_safe(x: Any) -> Any:
+def json_safe(x: Any, *, inf_as_str: bool = True) -> Any:
+    """A JSON-ready copy: NaN → null, ±inf → "inf"/"-inf" (or null), NumPy scalars → Python,
+    keys → str. Used for metrics.json and every script's table.json."""
+    if isinstance(x, np.generic):
+        x = x.item()
     if isinstance(x, float) and not math.isfinite(x):
-        return None if math.isnan(x) else ("inf" if x > 0 else "-inf")
+        if math.isnan(x) or not inf_as_str:
+            return None
+        return "inf" if x > 0 else "-inf"
     if isinstance(x, dict):
-        return {k: _json_safe(v) for k, v in x.items()}
+        return {str(k): json_safe(v, inf_as_str=inf_as_str) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [_json_safe(v) for v in x]
+        return [json_safe(v, inf_as_str=inf_as_str) for v in x]
     return x
+
+
+def write_json(path: str | Path, obj: Any, *, indent: int = 1, inf_as_str: bool = False) -> None:
+    """Write ``obj`` as JSON (through :func:`json_safe`), with a final newline."""
+    Path(path).write_text(json.dumps(json_safe(obj, inf_as_str=inf_as_str), indent=indent) + "\n")
 
 
 def write_run(
@@ -35,5 +48,5 @@ def write_run(
     metrics = compute_metrics(res)
     if extra:
         metrics.update(extra)
-    (out / "metrics.json").write_text(json.dumps(_json_safe(metrics), indent=2) + "\n")
+    (out / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2) + "\n")
     return metrics

@@ -44,6 +44,16 @@ MEAS_LAYOUT = {
     "meas_euler_rpy": slice(16, 19),
 }
 
+#: The realistic sensor set of the shipped scenarios (README "Scenario format"): a Pixhawk
+#: MPU-6000-class IMU and indoor motion capture at 100 Hz, as a ``[sensors]`` table.
+PIXHAWK_MOCAP_NOISE = {
+    "gyro": {"noise_std": 0.003},
+    "accelerometer": {"noise_std": 0.03},
+    "attitude": {"noise_std": 0.002},
+    "position": {"noise_std": 0.001, "rate_hz": 100.0},
+    "velocity": {"noise_std": 0.005, "rate_hz": 100.0},
+}
+
 SENSOR_NAMES = {
     "gyro": "body_gyro",
     "accelerometer": "body_linacc",

@@ -38,25 +38,11 @@ from typing import Protocol
 
 import numpy as np
 
+from controllers.observers.backend import numba_kernel
+
 HEALTHY, GAIN_FAULT, FAILURE = 0, 1, 2
 _LOG_2PI = math.log(2.0 * math.pi)
 CLASS_NAMES = ("healthy", "gain fault", "failure")
-
-#: :mod:`controllers.observers._kernel`, imported by the first decision that uses it
-_kernel = None
-
-
-def _numba_kernel():
-    """The compiled kernels' module, or None where numba is not importable."""
-    global _kernel
-    if _kernel is None:
-        from controllers.observers import _kernel as kernel
-
-        if not kernel.available():
-            return None
-        _kernel = kernel
-    return _kernel
-
 
 class DecisionGains(Protocol):
     """The fields of :class:`controllers.observers.ekf_bank.EKFBankGains` the decision reads."""
@@ -114,7 +100,7 @@ class FaultDecision:
         # the every-step part compiled (``_kernel.decision_accumulate``, equal bit for bit) where
         # the gains ask for it (EKFBankGains.backend) and numba is importable
         self._use_kernel = (getattr(gains, "backend", "numpy") != "numpy"
-                            and _numba_kernel() is not None)
+                            and numba_kernel() is not None)
         self._n_delta2 = self.n_window * gains.delta**2
         self._all_observable = np.ones(nu, dtype=bool)
         self.reset()
@@ -225,7 +211,7 @@ class FaultDecision:
                        nis_logdet: np.ndarray, observable: np.ndarray | None
                        ) -> list[tuple[int, int, int]]:
         """:meth:`update` with its every-step part compiled; the transitions stay in Python."""
-        code = _kernel.decision_accumulate(
+        code = numba_kernel().decision_accumulate(
             self._buf, self._sum, self._k, nis, nis_logdet, self._n_delta2,
             self._all_observable if observable is None else observable, observable is not None,
             self.consistent, self.trusted, g_raw, self._dev, self._lam, self._dev_cap,
@@ -233,7 +219,7 @@ class FaultDecision:
             self._lo, self._hi)
         self._k += 1
         self._wsum = self._wsum * self._lam + 1.0
-        if code == _kernel.TRANSITIONS:
+        if code == numba_kernel().TRANSITIONS:
             return self._transitions(t, 1.0 - self.trusted)
         if code >= 0:
             self.isolated = code

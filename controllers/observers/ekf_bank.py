@@ -95,6 +95,7 @@ from typing import Literal
 
 import numpy as np
 
+from controllers.observers.backend import numba_kernel
 from controllers.observers.decision import CLASS_NAMES, HEALTHY, FaultDecision
 from uav_mj.errors import ConfigError
 from uav_mj.params import NominalParams
@@ -112,22 +113,6 @@ __all__ = [
 ]
 
 _LOG_2PI = math.log(2.0 * math.pi)
-
-#: :mod:`controllers.observers._kernel`, imported by the first bank that uses it (importing numba
-#: costs ≈ 0.3 s, which processes without such a bank do not pay)
-_kernel = None
-
-
-def _numba_kernel():
-    """The compiled kernels' module, or None where numba is not importable."""
-    global _kernel
-    if _kernel is None:
-        from controllers.observers import _kernel as kernel
-
-        if not kernel.available():
-            return None
-        _kernel = kernel
-    return _kernel
 
 #: Measurement variances of a bank built without a sensor model (σ = 0.005 rad/s, 0.05 m/s²).
 R_OMEGA_DEFAULT = (2.5e-5, 2.5e-5, 2.5e-5)
@@ -601,7 +586,7 @@ class EKFBank:
         hover = np.asarray(params.hover_ctrl, dtype=float)
         self._thrust_min = (self.gains.min_excitation * hover
                             if self.gains.min_excitation > 0 else None)
-        kernel = _numba_kernel() if g.backend != "numpy" else None
+        kernel = numba_kernel() if g.backend != "numpy" else None
         if g.backend == "numba" and kernel is None:
             raise ConfigError("backend 'numba' needs numba (pip install numba)",
                               key="observer.gains.backend")
@@ -671,7 +656,7 @@ class EKFBank:
         if self._use_drag:
             if self.backend == "numba":
                 m, a_drag = self.model, self._drag
-                _kernel.drag_specific_force_into(a_drag, m.drag_lin, m.drag_quad, m.mass,
+                numba_kernel().drag_specific_force_into(a_drag, m.drag_lin, m.drag_quad, m.mass,
                                                  meas.vel_w, meas.quat_wxyz)
             else:
                 a_drag = drag_specific_force(self.model, meas.vel_w, meas.quat_wxyz)
@@ -692,7 +677,7 @@ class EKFBank:
         if self._thrust_min is None:
             return None
         if self.backend == "numba":  # in place, into a buffer reused every step
-            _kernel.observable_into(t, T_next, self._thrust_min, self._excited_since,
+            numba_kernel().observable_into(t, T_next, self._thrust_min, self._excited_since,
                                     self.gains.window, self._obs)
             return self._obs
         low = T_next < self._thrust_min
@@ -729,8 +714,10 @@ class EKFBank:
                 a_drag, use_drag = self._no_drag, False
             else:
                 use_drag = True
-            _kernel.filter_step6(self.x, self.P, self._Phi, self.nis, self._nis_logdet, T6, base,
-                                 z, a_drag, use_drag, self._n_steps & 7 == 0, *self._kconst)
+            numba_kernel().filter_step6(
+                self.x, self.P, self._Phi, self.nis, self._nis_logdet, T6, base, z, a_drag,
+                use_drag, self._n_steps & 7 == 0, *self._kconst,
+            )
             return
         g = self.gains
         x, P, Phi, Z = self.x, self.P, self._Phi, self._Z

@@ -92,7 +92,8 @@ class ReconfigAllocator:
     min_gain : float
         Lower clip of the gains used for allocation (an active rotor at ĝ ≈ 0 should be failed).
     refresh_tol : float
-        The pseudo-inverse is recomputed only when a gain moved by more than this.
+        The pseudo-inverse is recomputed only when a gain moved by more than this (5e-3: about
+        3σ of the bank's converged estimate noise, so it is not rebuilt on noise every step).
     yaw_secondary : bool
         With yaw dropped, use the yaw torque the caller still passes (e.g. a yaw-rate damping
         demand) as a *secondary* objective, in the null space of the three kept rows, scaled
@@ -102,7 +103,7 @@ class ReconfigAllocator:
 
     def __init__(self, params: NominalParams, weighting: str = "scaled",
                  yaw_drop_fraction: float = 0.05, gain_fault_beta: float = 0.15,
-                 min_gain: float = 0.05, refresh_tol: float = 1e-3,
+                 min_gain: float = 0.05, refresh_tol: float = 5e-3,
                  yaw_secondary: bool = False):
         if weighting not in ("scaled", "paper"):
             raise ConfigError(f"weighting must be 'scaled' or 'paper', got {weighting!r}",

@@ -27,7 +27,6 @@ import os
 import subprocess
 import sys
 import tempfile
-import timeit
 from pathlib import Path
 
 import numpy as np
@@ -371,7 +370,11 @@ print(f"{t1 - t0:.3f} {t2 - t1:.3f} {t3 - t2:.3f}")
 """
 
 
-def test_compile_and_call_cost_is_reported(hex_stream):
+def test_kernels_compile_and_load_back_from_the_cache():
+    """Functional, not a speed gate: a fresh process compiles into an empty cache, a second one
+    loads the machine code back and runs it (numba once segfaulted on a cached recursive
+    function; see _kernel.py). Timings are printed for the record; benchmarks live in
+    scripts/bench.py."""
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache, "PYTHONPATH": str(REPO)}
         runs = []
@@ -379,28 +382,8 @@ def test_compile_and_call_cost_is_reported(hex_stream):
             r = subprocess.run([sys.executable, "-c", _COLD], env=env, cwd=REPO, text=True,
                                capture_output=True, timeout=600, check=True)
             runs.append([float(v) for v in r.stdout.split()])
+        assert any(Path(cache).rglob("*.nbi")), "nothing was cached"
     (imp, cold_f, cold_rest), (_, warm_f, warm_rest) = runs
     print(f"\nimport numba + _kernel: {imp:.2f} s; first call, empty cache: filter_step6 "
           f"{cold_f:.2f} s, the three others {cold_rest:.2f} s; with the cache: "
           f"{warm_f:.2f} s and {warm_rest:.2f} s")
-
-    P, stream = hex_stream
-    for q in (0.0, 0.02):
-        bank = EKFBank(P, _numpy(_gains(q_thrust_rel=q)), DT)
-        for t, m, u in stream:
-            bank.step(t, m, u)
-        t, m, u = stream[-1]
-        T6 = bank.lag.advance6(u)
-        a_drag = drag_specific_force(bank.model, m.vel_w, m.quat_wxyz)
-        z = np.concatenate([m.omega_b, m.acc_b])
-        ref = copy.deepcopy(bank)
-        fast = KernelBank(P, bank.gains, DT)
-        fast.x[:], fast.P[:] = bank.x, bank.P
-        base = bank.decision.base
-        fast._filter_step6(T6, base, z, a_drag)
-        t_np, t_nb = (min(timeit.repeat(lambda b=b, args=(T6, base, z, a_drag):
-                                        b._filter_step6(*args), number=1000, repeat=5)) * 1e3
-                      for b in (ref, fast))
-        print(f"_filter_step6, hex, q_thrust_rel={q}: numpy {t_np:.1f} µs, "
-              f"numba {t_nb:.1f} µs ({t_np / t_nb:.1f}×)")
-        assert t_nb < 5000.0

@@ -17,7 +17,6 @@ rotor i's gain is rotor i's column of B6 times its thrust, non-zero at hover (se
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -545,22 +544,6 @@ def test_gains_validation():
     assert EKFBankGains.from_dict({"r_acc": [1e-3, 1e-3, 1e-3]}).r_acc == (1e-3, 1e-3, 1e-3)
     with pytest.raises(ValueError, match="dt must be > 0"):
         EKFBank(hex_params(), EKFBankGains(), 0.0)
-
-
-def test_bank_step_cost_is_reported():
-    """Not a speed gate (machines differ); prints µs per bank step for the report."""
-    P = hex_params()
-    bank = EKFBank(P, EKFBankGains(), 0.002)
-    fly(P, bank, step_gain(2, 0.7, 0.1), 0.3)
-    meas = Measurement(omega_b=np.array([0.01, -0.02, 0.0]), acc_b=np.array([0.0, 0.0, 9.8]))
-    u = np.array(P.hover_ctrl)
-    n = 2000
-    t0 = time.perf_counter()
-    for k in range(n):
-        bank.step(1.0 + k * 0.002, meas, u)
-    us = (time.perf_counter() - t0) / n * 1e6
-    print(f"EKFBank.step: {us:.1f} µs per step (hex, 6 filters)")
-    assert us < 5000.0
 
 
 # ----------------------------------------------------------------------------------------------

@@ -9,7 +9,6 @@ controller flies both airframes.
 from __future__ import annotations
 
 import math
-import timeit
 from dataclasses import replace
 
 import numpy as np
@@ -847,21 +846,6 @@ def test_reset_gives_identical_runs():
         a = fly(c, P, 0.5)["wrench"]
         b = fly(c, P, 0.5)["wrench"]  # fly() calls reset()
         np.testing.assert_array_equal(a, b)
-
-
-def test_compute_cost_is_tens_of_microseconds():
-    """Loose guard of the per-step cost (the report gives the measured numbers)."""
-    P = make_params("pixhawk")
-    meas, ref = Measurement(), ReferenceSample()
-    meas.pos_w[:] = (0.1, -0.2, 0.3)
-    meas.euler_rpy[:] = (0.02, -0.01, 0.1)
-    meas.omega_b[:] = (0.1, 0.2, -0.1)
-    step_reference(0.0, ref)
-    for cls in (FTSMC, RGFTSMC, NFTSMC, RBFSMC):
-        c = cls(ctx_for(P))
-        n = 2000
-        dt = min(timeit.repeat(lambda c=c: c.compute(0.0, meas, ref, None), number=n, repeat=3))
-        assert dt / n < 200e-6, (cls.name, dt / n)
 
 
 def test_gains_parse_from_scenario_tables():

@@ -148,6 +148,10 @@ class BacksteppingSMCGains:
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
+def _floats3(v) -> tuple[float, float, float]:
+    return float(v[0]), float(v[1]), float(v[2])
+
+
 def _wrap(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 
@@ -184,6 +188,12 @@ class BacksteppingSMC:
         self._has_lateral = bool(np.any(np.abs(self._B_lat) > 1e-12))
         self._Jl = self.J.tolist()
         self._Jinvl = self.Jinv.tolist()
+        # per-step constants of compute (hoisted; the same expressions as there)
+        H, alpha = g.H, g.alpha
+        self._h_alpha3 = math.sqrt(sum((H[k] * alpha[k]) ** 2 for k in range(3)))
+        self._h_alpha2 = math.hypot(H[0] * alpha[0], H[1] * alpha[1])
+        self._sin_max_tilt = math.sin(g.max_tilt)
+        self._deriv_a = self.dt / (g.deriv_tau + self.dt) if g.deriv_tau > 0 else 0.0
         self.telemetry = np.zeros(len(self.telemetry_names))
         self.reset()
 
@@ -205,9 +215,11 @@ class BacksteppingSMC:
     def _reconfigure(self, t: float, diag: Diagnosis) -> None:
         al = self.alloc
         cls = diag.fault_class
-        self._max_class = int(cls.max()) if len(cls) else 0
+        cl = cls.tolist() if isinstance(cls, np.ndarray) else list(cls)
+        self._max_class = int(max(cl)) if cl else 0
         if self._max_class >= 2:
-            for i in np.flatnonzero((np.asarray(cls) == 2) & al.active):
+            act = al.active.tolist()
+            for i in [j for j, c in enumerate(cl) if c == 2 and act[j]]:
                 dropped = al.fail(int(i))
                 self.events.append((t, f"rotor{i + 1} removed (failure)"
                                     + ("; yaw dropped" if dropped else "")))
@@ -217,6 +229,9 @@ class BacksteppingSMC:
     def _check_eq24(self, t: float, h_alpha_norm: float, demand_norm: float,
                     Fz: float) -> float:
         al = self.alloc
+        if al.xi_hat <= 0:  # stability_criterion's shortcut (no saturation), without the call
+            self._eq24_fail_since = None
+            return float(h_alpha_norm) - 0.0
         ok, lhs, rhs = al.stability_ok(h_alpha_norm, demand_norm)
         # a second rotor is never switched off: with one already removed the airframe has no
         # redundancy left (the paper's criterion is for a gain fault on an otherwise healthy hex)
@@ -248,25 +263,48 @@ class BacksteppingSMC:
             self._reconfigure(t, diag)
         al = self.alloc
         yaw_free = al.yaw_dropped
-        roll, pitch, yaw = (float(v) for v in meas.euler_rpy)
-        wx, wy, wz = (float(v) for v in meas.omega_b)
+        try:  # ndarrays (the simulation's); anything else goes through float() below
+            roll, pitch, yaw = meas.euler_rpy.tolist()
+            wx, wy, wz = meas.omega_b.tolist()
+            px, py, pz = meas.pos_w.tolist()
+            vx, vy, vz = meas.vel_w.tolist()
+            rpx, rpy, rpz = ref.pos_w.tolist()
+            rvx, rvy, rvz = ref.vel_w.tolist()
+            rax, ray, raz = ref.acc_w.tolist()
+        except AttributeError:
+            roll, pitch, yaw = _floats3(meas.euler_rpy)
+            wx, wy, wz = _floats3(meas.omega_b)
+            px, py, pz = _floats3(meas.pos_w)
+            vx, vy, vz = _floats3(meas.vel_w)
+            rpx, rpy, rpz = _floats3(ref.pos_w)
+            rvx, rvy, rvz = _floats3(ref.vel_w)
+            rax, ray, raz = _floats3(ref.acc_w)
         dt = self.dt
         m = p.mass
 
         # --- outer position loop (our addition) → U_F, φ_d, θ_d ------------------------------
-        pos, vel = meas.pos_w, meas.vel_w
-        rp, rv, ra = ref.pos_w, ref.vel_w, ref.acc_w
-        kp, kd, ki, integ = g.kp_pos, g.kd_pos, g.ki_pos, self._integ
+        (kp0, kp1, kp2), (kd0, kd1, kd2) = g.kp_pos, g.kd_pos
+        ki, integ = g.ki_pos, self._integ
         lim = g.i_limit
-        U = [0.0, 0.0, 0.0]
-        for k in range(3):
-            e = float(rp[k]) - float(pos[k])
-            integ[k] += e * dt
-            iterm = ki[k] * integ[k]
-            if iterm > lim or iterm < -lim:  # anti-windup: clamp and keep the state consistent
-                iterm = lim if iterm > 0 else -lim
-                integ[k] = iterm / ki[k]
-            U[k] = float(ra[k]) + kp[k] * e + kd[k] * (float(rv[k]) - float(vel[k])) + iterm
+        e0, e1, e2 = rpx - px, rpy - py, rpz - pz
+        i0 = integ[0] + e0 * dt
+        i1 = integ[1] + e1 * dt
+        i2 = integ[2] + e2 * dt
+        it0, it1, it2 = ki[0] * i0, ki[1] * i1, ki[2] * i2
+        # anti-windup: clamp and keep the state consistent
+        if it0 > lim or it0 < -lim:
+            it0 = lim if it0 > 0 else -lim
+            i0 = it0 / ki[0]
+        if it1 > lim or it1 < -lim:
+            it1 = lim if it1 > 0 else -lim
+            i1 = it1 / ki[1]
+        if it2 > lim or it2 < -lim:
+            it2 = lim if it2 > 0 else -lim
+            i2 = it2 / ki[2]
+        integ[0], integ[1], integ[2] = i0, i1, i2
+        U0 = rax + kp0 * e0 + kd0 * (rvx - vx) + it0
+        U1 = ray + kp1 * e1 + kd1 * (rvy - vy) + it1
+        U2 = raz + kp2 * e2 + kd2 * (rvz - vz) + it2
         cy, sy = math.cos(yaw), math.sin(yaw)
         if not yaw_free:
             # feed-forward of the in-plane body force the tilted rotors' trim thrusts produced
@@ -277,29 +315,36 @@ class BacksteppingSMC:
             # slow spin in MuJoCo: a smaller position error, but larger roll/pitch tracking
             # errors after a failure and more tilt when no thrust margin is left; kept off)
             fx, fy = self._f_lat_b
-            U[0] -= (cy * fx - sy * fy) / m
-            U[1] -= (sy * fx + cy * fy) / m
+            U0 -= (cy * fx - sy * fy) / m
+            U1 -= (sy * fx + cy * fy) / m
         psi_d = yaw if yaw_free else float(ref.yaw)
-        gz = max(U[2] + p.gravity, 0.2 * p.gravity)  # never ask for less than 0.2 g upwards
-        UF = m * math.sqrt(U[0] ** 2 + U[1] ** 2 + gz**2)
+        gz = max(U2 + p.gravity, 0.2 * p.gravity)  # never ask for less than 0.2 g upwards
+        UF = m * math.sqrt(U0 ** 2 + U1 ** 2 + gz**2)
         cp, sp = math.cos(psi_d), math.sin(psi_d)
-        st = math.sin(g.max_tilt)
-        phi_d = math.asin(min(max(m * (U[0] * sp - U[1] * cp) / UF, -st), st))
-        theta_d = min(max(math.atan((U[0] * cp + U[1] * sp) / gz), -g.max_tilt), g.max_tilt)
-        if g.deriv_tau > 0 and self._prev_tilt is not None:
-            a = dt / (g.deriv_tau + dt)
+        st = self._sin_max_tilt
+        phi_d = math.asin(min(max(m * (U0 * sp - U1 * cp) / UF, -st), st))
+        theta_d = min(max(math.atan((U0 * cp + U1 * sp) / gz), -g.max_tilt), g.max_tilt)
+        prev = self._prev_tilt
+        if g.deriv_tau > 0 and prev is not None:
+            a = self._deriv_a
             r0, r1 = self._tilt_rate
-            r0 += a * ((phi_d - self._prev_tilt[0]) / dt - r0)
-            r1 += a * ((theta_d - self._prev_tilt[1]) / dt - r1)
+            r0 += a * ((phi_d - prev[0]) / dt - r0)
+            r1 += a * ((theta_d - prev[1]) / dt - r1)
             self._tilt_rate = (r0, r1)
         self._prev_tilt = (phi_d, theta_d)
-        self.desired_rpy = np.array([phi_d, theta_d, psi_d])
+        drpy = self.desired_rpy
+        drpy[0], drpy[1], drpy[2] = phi_d, theta_d, psi_d
 
         # --- attitude backstepping SMC (eq. 28) --------------------------------------------
-        z1 = [roll - phi_d, pitch - theta_d, _wrap(yaw - psi_d)]
-        eta_d_dot = (self._tilt_rate[0], self._tilt_rate[1],
-                     0.0 if yaw_free else float(ref.yaw_rate))
-        eta_d_ddot = [0.0, 0.0, 0.0 if yaw_free else float(ref.yaw_acc)]
+        z10, z11, z12 = roll - phi_d, pitch - theta_d, _wrap(yaw - psi_d)
+        ed0, ed1 = self._tilt_rate
+        if yaw_free:
+            ed2 = 0.0
+            edd0 = edd1 = edd2 = 0.0
+        else:
+            ed2 = float(ref.yaw_rate)
+            edd0 = edd1 = 0.0
+            edd2 = float(ref.yaw_acc)
         # F = −J⁻¹ (ω × Jω), the lumped rigid-body term
         (J00, J01, J02), (J10, J11, J12), (J20, J21, J22) = self._Jl
         hx = J00 * wx + J01 * wy + J02 * wz
@@ -307,44 +352,52 @@ class BacksteppingSMC:
         hz = J20 * wx + J21 * wy + J22 * wz
         cx, cyy, cz = wy * hz - wz * hy, wz * hx - wx * hz, wx * hy - wy * hx
         (I00, I01, I02), (I10, I11, I12), (I20, I21, I22) = self._Jinvl
-        F = [-(I00 * cx + I01 * cyy + I02 * cz), -(I10 * cx + I11 * cyy + I12 * cz),
-             -(I20 * cx + I21 * cyy + I22 * cz)]
-        z1_dot = [wx - eta_d_dot[0], wy - eta_d_dot[1], wz - eta_d_dot[2]]  # η̇ ≈ ω (T ≈ I)
+        F0 = -(I00 * cx + I01 * cyy + I02 * cz)
+        F1 = -(I10 * cx + I11 * cyy + I12 * cz)
+        F2 = -(I20 * cx + I21 * cyy + I22 * cz)
+        zd0, zd1, zd2 = wx - ed0, wy - ed1, wz - ed2  # η̇ ≈ ω (T ≈ I)
         if yaw_free:
             # roll/pitch channels in the failed-arm frame (eq. 27); yaw channel unused
             c, s_ = al.frame_cos_sin
-            for vec in (z1, z1_dot, F, eta_d_ddot):
-                vx, vy = vec[0], vec[1]
-                vec[0], vec[1] = c * vx + s_ * vy, -s_ * vx + c * vy
+            z10, z11 = c * z10 + s_ * z11, -s_ * z10 + c * z11
+            zd0, zd1 = c * zd0 + s_ * zd1, -s_ * zd0 + c * zd1
+            F0, F1 = c * F0 + s_ * F1, -s_ * F0 + c * F1
+            edd0, edd1 = c * edd0 + s_ * edd1, -s_ * edd0 + c * edd1
         C, A, H, alpha = g.C, g.A, g.H, g.alpha
         bl = g.boundary
-        sigma = [0.0, 0.0, 0.0]
-        demand = [0.0, 0.0, 0.0]
-        acc = [0.0, 0.0, 0.0]
-        for k in range(3):
-            z2 = z1_dot[k] + C[k] * z1[k]
-            sg = A[k] * z1[k] + z2
-            dm = A[k] * (z2 - C[k] * z1[k]) + F[k] - eta_d_ddot[k] + C[k] * z1_dot[k]
-            # sat(σ/boundary) against chattering; boundary = 0 is the paper's sgn
-            sw = min(max(sg / bl, -1.0), 1.0) if bl > 0 else float(np.sign(sg))
-            sigma[k], demand[k] = sg, dm  # dm: the bracket of eq. 24
-            acc[k] = -dm - H[k] * (sg + alpha[k] * sw)
+        # per channel: z₂, σ, the bracket of eq. 24 (dm) and the commanded acceleration
+        z2 = zd0 + C[0] * z10
+        s0 = A[0] * z10 + z2
+        dm0 = A[0] * (z2 - C[0] * z10) + F0 - edd0 + C[0] * zd0
+        z2 = zd1 + C[1] * z11
+        s1 = A[1] * z11 + z2
+        dm1 = A[1] * (z2 - C[1] * z11) + F1 - edd1 + C[1] * zd1
+        z2 = zd2 + C[2] * z12
+        s2 = A[2] * z12 + z2
+        dm2 = A[2] * (z2 - C[2] * z12) + F2 - edd2 + C[2] * zd2
+        # sat(σ/boundary) against chattering; boundary = 0 is the paper's sgn
+        if bl > 0:
+            sw0 = min(max(s0 / bl, -1.0), 1.0)
+            sw1 = min(max(s1 / bl, -1.0), 1.0)
+            sw2 = min(max(s2 / bl, -1.0), 1.0)
+        else:
+            sw0, sw1, sw2 = float(np.sign(s0)), float(np.sign(s1)), float(np.sign(s2))
+        a0 = -dm0 - H[0] * (s0 + alpha[0] * sw0)
+        a1 = -dm1 - H[1] * (s1 + alpha[1] * sw1)
+        a2 = -dm2 - H[2] * (s2 + alpha[2] * sw2)
         if yaw_free:
             c, s_ = al.frame_cos_sin
-            ax, ay = acc[0], acc[1]
-            acc = [c * ax - s_ * ay, s_ * ax + c * ay, 0.0]
-            h_alpha = math.hypot(H[0] * alpha[0], H[1] * alpha[1])
-            demand_norm = math.hypot(demand[0], demand[1])
+            a0, a1, a2 = c * a0 - s_ * a1, s_ * a0 + c * a1, 0.0
+            h_alpha = self._h_alpha2
+            demand_norm = math.hypot(dm0, dm1)
         else:
-            h_alpha = math.sqrt(sum((H[k] * alpha[k]) ** 2 for k in range(3)))
-            demand_norm = math.sqrt(demand[0] ** 2 + demand[1] ** 2 + demand[2] ** 2)
-        tx = J00 * acc[0] + J01 * acc[1] + J02 * acc[2]
-        ty = J10 * acc[0] + J11 * acc[1] + J12 * acc[2]
-        if yaw_free:
-            # yaw given up; optionally its rate damped in the allocator's null space (ours)
-            tz = -J22 * g.yaw_rate_damping * wz
-        else:
-            tz = J20 * acc[0] + J21 * acc[1] + J22 * acc[2]
+            h_alpha = self._h_alpha3
+            demand_norm = math.sqrt(dm0 ** 2 + dm1 ** 2 + dm2 ** 2)
+        tx = J00 * a0 + J01 * a1 + J02 * a2
+        ty = J10 * a0 + J11 * a1 + J12 * a2
+        # yaw free: given up; optionally its rate damped in the allocator's null space (ours)
+        tz = (-J22 * g.yaw_rate_damping * wz if yaw_free
+              else J20 * a0 + J21 * a1 + J22 * a2)
 
         u = al.allocate((UF, tx, ty, tz))
         if self._has_lateral:
@@ -352,8 +405,12 @@ class BacksteppingSMC:
             # by uneven thrusts after a gain fault. Not the commanded u: its attitude-control
             # part, fed back through φd, θd and their derivative, closes a fast loop that
             # oscillated at 4 Hz with the scaled weighting and a 40 % loss (docs/seed001.md)
-            self._f_lat_b = self._B_lat @ (al.used_gain * al.trim_allocation(UF))
+            self._f_lat_b = (self._B_lat @ (al._ug * al.trim_allocation(UF))).tolist()
         margin = self._check_eq24(t, h_alpha, demand_norm, UF) if g.reconfigure else 0.0
-        self.telemetry[:] = (*sigma, *z1, UF, al.xi_hat,
-                             margin if math.isfinite(margin) else -1e9, al.mode_index)
+        tel = self.telemetry
+        tel[0], tel[1], tel[2] = s0, s1, s2
+        tel[3], tel[4], tel[5] = z10, z11, z12
+        tel[6], tel[7] = UF, al.xi_hat
+        tel[8] = margin if math.isfinite(margin) else -1e9
+        tel[9] = al.mode_index
         return u

@@ -148,16 +148,21 @@ class ReconfigAllocator:
     @property
     def used_gain(self) -> np.ndarray:
         """Gains the allocation uses (ĝ clipped to ``min_gain``; 0 for removed rotors)."""
-        return np.where(self.active, self._used_gain, 0.0)
+        return self._ug.copy()
 
     @property
     def mode(self) -> str:
         """``nominal``, ``gain_fault``, ``rotor_off`` or ``yaw_dropped``."""
         return MODES[self.mode_index]
 
-    def _update_mode(self) -> None:
+    def _update_mode(self, est: list[float] | None = None) -> None:
         if self.failed:
             self.mode_index = 3 if self.yaw_dropped else 2
+            return
+        if est is not None:  # set_gains' float list (no NaN): the same test on floats
+            thr = self.gain_fault_beta
+            act = self.active.tolist()
+            self.mode_index = int(any(a and 1.0 - v >= thr for v, a in zip(est, act, strict=True)))
             return
         beta = 1.0 - self.est_gain[self.active]
         self.mode_index = int(bool(beta.size and beta.max() >= self.gain_fault_beta))
@@ -168,6 +173,17 @@ class ReconfigAllocator:
         if g.shape != (self.nu,):
             raise ConfigError(f"est_gain must have shape ({self.nu},), got {g.shape}")
         self.est_gain = g.copy()
+        gl = g.tolist()
+        if not math.isnan(sum(gl)):  # no NaN (else numpy's semantics below): test in floats
+            mg, tol = self.min_gain, self.refresh_tol
+            act = self.active.tolist()
+            for v, u, a in zip(gl, self._ug_l, act, strict=True):
+                if a and abs((v if v >= mg else mg) - u) > tol:
+                    self._used_gain = np.maximum(g, mg)
+                    self._rebuild()
+                    break
+            self._update_mode(gl)
+            return
         g_use = np.maximum(g, self.min_gain)
         diff = np.abs(g_use - self._used_gain)
         diff[~self.active] = 0.0
@@ -246,6 +262,10 @@ class ReconfigAllocator:
         self._M = M
         self._Mfull = np.zeros((self.nu, M.shape[1]))
         self._Mfull[act] = M
+        # per-step helpers: the Fz column (trim allocation), gains as used (0 when removed)
+        self._trim_col = self._Mfull[:, 0].copy()
+        self._ug = np.where(act, self._used_gain, 0.0)
+        self._ug_l = self._used_gain.tolist()
         # yaw as a secondary objective with yaw dropped: n (nu,) with rows·n = 0 and yaw·n = 1,
         # the minimum-norm such direction (null-space projection of the yaw row)
         self._nz = None
@@ -261,6 +281,8 @@ class ReconfigAllocator:
                 self._Bz_full = np.where(act, self.B4[3] * self._used_gain, 0.0)
         # removed rotors get ctrl_min: their row of _Mfull is zero and the clip applies it
         self._lo = self.ctrl_min
+        self._lo_l = self._lo.tolist()
+        self._hi_l = self.ctrl_max.tolist()
         # the paper's B (eq. 21): angular acceleration per unit command of the active rotors
         JB = self.Jinv @ self.B4[1:]
         if self.yaw_dropped:
@@ -293,18 +315,19 @@ class ReconfigAllocator:
         u = np.minimum(np.maximum(u_cmd, self._lo), self.ctrl_max)
         self.u_cmd = u_cmd
         self.u = u
-        if np.array_equal(u, u_cmd):  # nothing saturated: k̃ = ĝ, ξ̂ = 0
-            self.equiv_gain = self.used_gain
+        ul, cl = u.tolist(), u_cmd.tolist()
+        if ul == cl:  # nothing saturated: k̃ = ĝ, ξ̂ = 0
+            self.equiv_gain = self._ug.copy()
             self.xi_hat = 0.0
             return u
         # eq. 23: a rotor that cannot reach its command acts as k̃ = ĝ u_applied / u_cmd
-        act = self.active
-        ratio = np.ones(self.nu)
-        big = act & (np.abs(u_cmd) > 1e-9)
-        ratio[big] = u[big] / u_cmd[big]
-        ratio[~act] = 0.0
-        self.equiv_gain = self._used_gain * ratio
-        self.xi_hat = float(np.max(np.abs(1.0 - ratio[act]), initial=0.0))
+        ratio = [(a / c if abs(c) > 1e-9 else 1.0) if on else 0.0
+                 for a, c, on in zip(ul, cl, self.active.tolist(), strict=True)]
+        self.equiv_gain = self._used_gain * np.array(ratio)
+        dev = [abs(1.0 - r) for r, on in zip(ratio, self.active.tolist(), strict=True) if on]
+        xi = max(dev, default=0.0)
+        # np.max semantics: a NaN anywhere gives NaN; initial=0 (the deviations are ≥ 0 anyway)
+        self.xi_hat = math.nan if math.isnan(sum(dev)) else max(xi, 0.0)
         return u
 
     def _add_secondary_yaw(self, u0: np.ndarray, tz: float) -> np.ndarray:
@@ -313,10 +336,11 @@ class ReconfigAllocator:
         nz = self._nz
         uy = nz * (tz - float(self._Bz_full @ u0))
         lam = 1.0
-        lo, hi = self._lo, self.ctrl_max
-        for j in np.flatnonzero(uy):
-            room = hi[j] - u0[j] if uy[j] > 0 else lo[j] - u0[j]
-            lam = min(lam, max(0.0, room / uy[j]))
+        lo, hi = self._lo_l, self._hi_l
+        for y, u, lo_j, hi_j in zip(uy.tolist(), u0.tolist(), lo, hi, strict=True):
+            if y != 0.0:  # np.flatnonzero(uy): NaN counts as non-zero
+                room = hi_j - u if y > 0 else lo_j - u
+                lam = min(lam, max(0.0, room / y))
         self.yaw_fraction = lam
         return u0 + lam * uy
 
@@ -324,7 +348,8 @@ class ReconfigAllocator:
         """Commands (nu,) for the wrench [Fz, 0, 0, 0] (weight only), clipped to the limits.
 
         Does not change the allocator's state (``u``, ``xi_hat``, ...)."""
-        u = self._Mfull @ self.demand_rows(np.array([Fz, 0.0, 0.0, 0.0]))
+        # = _Mfull @ demand_rows([Fz, 0, 0, 0]): the zero entries add exact zeros
+        u = self._trim_col * float(Fz)
         return np.minimum(np.maximum(u, self._lo), self.ctrl_max)
 
     def trim_margin(self, Fz: float) -> float:

@@ -45,7 +45,7 @@ import numpy as np
 
 from uav_mj.analysis import convergence_time
 from uav_mj.metrics import compute_metrics, tilt_deg
-from uav_mj.outputs import write_json
+from uav_mj.outputs import cell, write_json
 from uav_mj.scenario import load_scenario
 from uav_mj.simulation import Simulation
 
@@ -205,16 +205,6 @@ def recovered_share(rows: dict[str, dict[str, Any]]) -> float:
 # ------------------------------------------------------------------------------- output
 
 
-def _f(x: Any, nd: int = 3) -> str:
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "—"
-    if isinstance(x, bool):
-        return "yes" if x else "no"
-    if isinstance(x, float | int):
-        return f"{x:.{nd}f}"
-    return str(x)
-
-
 def write_md(quad: dict[str, dict[str, dict[str, Any]]], hexr: list[dict[str, Any]],
              path: Path, note: str) -> None:
     L = [f"# Closing the loop ({note})", ""]
@@ -238,14 +228,14 @@ def _quad_md(quad: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
             r = rows[mode]
             L.append(f"| {QUAD_SETS[key][0]} | {mode} | {r['rmse_pre_m']:.4f} "
                      f"| {r['rmse_after_m']:.4f} | {r['peak_after_m']:.3f} "
-                     f"| {_f(r['recovery_s'], 2)} | "
+                     f"| {cell(r['recovery_s'], 2)} | "
                      + (f"{0.0 if abs(share) < 0.5 else share:.0f} %"
                         if mode == "estimated" and math.isfinite(share) else "")
                      + " |")
     L += ["", "Diagnosis in the estimated runs:", ""]
     for key, rows in quad.items():
         e = rows["estimated"]
-        det = ", ".join(f"{a} {_f(v)} s" for a, v in e["detections"].items())
+        det = ", ".join(f"{a} {cell(v)} s" for a, v in e["detections"].items())
         ev = "; ".join(f"{t:.3f} s {s}" for t, s in e["events"]) or "none"
         L.append(f"* {QUAD_SETS[key][0]}: events {ev}; detection after onset {det or '—'}; "
                  f"false alarms {e['false_alarm_count']}; final ĝ "
@@ -266,12 +256,12 @@ def _hex_md(hexr: list[dict[str, Any]]) -> list[str]:
           "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in hexr:
         fell = f"yes ({r['fell_at_s']:.2f})" if r["fell"] else "no"
-        L.append(f"| {r['label']} | {_f(r['crashed'])} | {fell} | {r['max_tilt_deg']:.1f} "
+        L.append(f"| {r['label']} | {cell(r['crashed'])} | {fell} | {r['max_tilt_deg']:.1f} "
                  f"| [{r['roll_range_deg'][0]:.1f}, {r['roll_range_deg'][1]:.1f}] "
                  f"| [{r['pitch_range_deg'][0]:.1f}, {r['pitch_range_deg'][1]:.1f}] "
                  f"| {r['altitude_loss_m']:.2f} | {r['final_pos_err_m']:.2f} "
-                 f"| {r['yaw_rate_max_abs']:.1f} | {_f(r['spin_5_after_s'], 2)} "
-                 f"| {_f(r['detected_after_s'])} |")
+                 f"| {r['yaw_rate_max_abs']:.1f} | {cell(r['spin_5_after_s'], 2)} "
+                 f"| {cell(r['detected_after_s'])} |")
     return L
 
 

@@ -51,7 +51,7 @@ import numpy as np
 
 from uav_mj.analysis import convergence_time
 from uav_mj.metrics import compute_metrics
-from uav_mj.outputs import write_json
+from uav_mj.outputs import cell, write_json
 from uav_mj.scenario import _set_dotted, parse_override, scenario_from_dict
 from uav_mj.simulation import Simulation
 
@@ -192,9 +192,9 @@ def write_ablations(rows: list[dict[str, Any]], feas: list[dict[str, Any]], path
         cev = "; ".join(f"{t:.3f} s {s}" for t, s in r["ctrl_events"]) or "none"
         fa = f"{r['false_alarm_count']}" + (
             f" ({', '.join(r['false_alarm_actuators'])})" if r["false_alarm_actuators"] else "")
-        L.append(f"| {r['label']} | {_f(r['window_stat_peak'], 2)} / "
-                 f"{_f(r['window_stat_median'], 2)} "
-                 f"| {r['delta2']:.2f} | {fa} | {_f(r['crashed'])} | {r['max_tilt_deg']:.1f} "
+        L.append(f"| {r['label']} | {cell(r['window_stat_peak'], 2)} / "
+                 f"{cell(r['window_stat_median'], 2)} "
+                 f"| {r['delta2']:.2f} | {fa} | {cell(r['crashed'])} | {r['max_tilt_deg']:.1f} "
                  f"| {ev} | {cev} |")
     L += ["", "Hover feasibility after the rotor 5 failure with rotor 6 at 1 − β6 (largest F_z "
           "with zero roll/pitch torque, commands in [0, 25] N; linear programme on B4):", "",
@@ -557,16 +557,6 @@ def figures(res: dict[str, dict[str, Any]], out: Path) -> list[Path]:
 # ------------------------------------------------------------------------------- table
 
 
-def _f(x: Any, nd: int = 3) -> str:
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "—"
-    if isinstance(x, bool):
-        return "yes" if x else "no"
-    if isinstance(x, float | int):
-        return f"{x:.{nd}f}"
-    return str(x)
-
-
 def write_table(summary: dict[str, Any], path: Path, note: str) -> None:
     L = [f"# Seed 001 reproduced in MuJoCo ({note})", ""]
     L += ["## Fig. 5: fading-memory factor S", "",
@@ -595,9 +585,9 @@ def write_table(summary: dict[str, Any], path: Path, note: str) -> None:
           "| β true | abs. error |", "|---|---|---|---|---|---|---|"]
     for f in f7["faults"]:
         L.append(f"| {f['actuator']} {f['profile']} {f['value']:g} at {f['onset_s']:g} s "
-                 f"| {_f(f['detection_time_s'])} | {_f(f['isolation_correct'])} "
-                 f"| {f['diagnosed_class']} | {_f(f['beta_hat'])} | {_f(f['beta_true'])} "
-                 f"| {_f(f['beta_error'], 4)} |")
+                 f"| {cell(f['detection_time_s'])} | {cell(f['isolation_correct'])} "
+                 f"| {f['diagnosed_class']} | {cell(f['beta_hat'])} | {cell(f['beta_true'])} "
+                 f"| {cell(f['beta_error'], 4)} |")
     L += ["", f"The four healthy observers: false alarms {f7['false_alarm_count']}; largest "
           f"|ĝ − 1| of their raw filter states {f7['healthy_raw_max_dev']:.3f}, of their "
           f"trusted estimates {f7['healthy_trusted_max_dev']:.3f}. Bank events: "
@@ -616,13 +606,14 @@ def write_table(summary: dict[str, Any], path: Path, note: str) -> None:
             L.append(
                 f"| {label} | {f['actuator']} {f['type']}"
                 + (f" {f['value']:g}" if f["type"] == "loss" else "")
-                + f" at {f['onset_s']:g} s | {_f(f['detection_time_s'])} | {_f(f['reconfig_s'])} "
+                + f" at {f['onset_s']:g} s | {cell(f['detection_time_s'])} "
+                f"| {cell(f['reconfig_s'])} "
                 f"| [{ex[0][0]:.1f}, {ex[0][1]:.1f}] | [{ex[1][0]:.1f}, {ex[1][1]:.1f}] "
                 f"| [{ex[2][0]:.1f}, {ex[2][1]:.1f}] | "
                 + "/".join(f"{v:+.1f}" for v in f["dev_at_detection_deg"]) + " | "
                 + "/".join(f"{v:.1f}" for v in f["peak_dev_deg"])
-                + f" | {f['roll_jump_deg']:.1f} | {_f(f['recovery_s'], 2)} "
-                f"| {_f(f['beta_error'], 4)} | {', '.join(f['saturated_rotors']) or '—'} |")
+                + f" | {f['roll_jump_deg']:.1f} | {cell(f['recovery_s'], 2)} "
+                f"| {cell(f['beta_error'], 4)} | {', '.join(f['saturated_rotors']) or '—'} |")
     L += ["", "Paper: rotor 6 gain fault at 2 s → attitude ≈ [−6°, 6°, 38°] from [0, 0, 30°], "
           "stable again at ≈ 2.5 s (0.5 s); rotor 5 failure at 3.8 s → a 12° roll jump, roll "
           "recovered within ≈ 0.5 s, yaw given up, pitch degraded.", "",
@@ -632,9 +623,9 @@ def write_table(summary: dict[str, Any], path: Path, note: str) -> None:
     for key, label in summary["flight_labels"].items():
         s = summary["flight_summary"][key]
         fail = [f for f in summary["flights"][key] if f["type"] == "failure"]
-        drift = _f(fail[0]["yaw_drift_deg"], 0) if fail else "—"
-        rate = _f(fail[0]["yaw_rate_mean"], 2) if fail else "—"
-        L.append(f"| {label} | {_f(s['crashed'])} | {s['max_tilt_deg']:.1f} "
+        drift = cell(fail[0]["yaw_drift_deg"], 0) if fail else "—"
+        rate = cell(fail[0]["yaw_rate_mean"], 2) if fail else "—"
+        L.append(f"| {label} | {cell(s['crashed'])} | {s['max_tilt_deg']:.1f} "
                  f"| {s['false_alarm_count']} | {s['final_pos_err_m']:.3f} | {drift} | {rate} |")
     path.write_text("\n".join(L) + "\n")
 

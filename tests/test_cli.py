@@ -17,21 +17,16 @@ from uav_mj.trace import load_trace
 pytestmark = pytest.mark.integration
 
 
+def _fly_hover(repo, out, *extra: str) -> int:
+    """``uav-mj fly scenarios/quad_hover.toml --out OUT --quiet --no-rrd EXTRA...``."""
+    scenario = str(repo / "scenarios/quad_hover.toml")
+    return main(["fly", scenario, "--out", str(out), "--quiet", "--no-rrd", *extra])
+
+
 def test_fly_writes_the_output_contract(tmp_path, repo, capsys):
     out = tmp_path / "run"
-    rc = main(
-        [
-            "fly",
-            str(repo / "scenarios/quad_hover.toml"),
-            "--out",
-            str(out),
-            "--duration",
-            "0.5",
-            "--quiet",
-            "--no-rrd",
-            "--set",
-            "controller.gains.kp_att=[7.0, 7.0, 4.0]",
-        ]
+    rc = _fly_hover(
+        repo, out, "--duration", "0.5", "--set", "controller.gains.kp_att=[7.0, 7.0, 4.0]"
     )
     assert rc == 0
     tr = load_trace(out / "trace.npz")
@@ -79,20 +74,8 @@ def test_fly_writes_the_output_contract(tmp_path, repo, capsys):
 
 def test_fly_with_faults_reports_them_in_metrics(tmp_path, repo):
     out = tmp_path / "run"
-    rc = main(
-        [
-            "fly",
-            str(repo / "scenarios/quad_hover.toml"),
-            "--out",
-            str(out),
-            "--quiet",
-            "--no-rrd",
-            "--duration",
-            "1.0",
-            "--set",
-            "faults=[{actuator='rotor3', type='loss', profile={kind='step', t0=0.5, value=0.3}}]",
-        ]
-    )
+    fault = "faults=[{actuator='rotor3', type='loss', profile={kind='step', t0=0.5, value=0.3}}]"
+    rc = _fly_hover(repo, out, "--duration", "1.0", "--set", fault)
     assert rc == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["faults"][0]["actuator"] == "rotor3" and m["faults"][0]["onset_s"] == 0.5
@@ -124,18 +107,8 @@ def test_bad_input_exits_nonzero_with_one_line(argv, pattern, repo, tmp_path):
 
 def test_diverged_flight_exits_3_and_still_writes(tmp_path, repo):
     out = tmp_path / "run"
-    rc = main(
-        [
-            "fly",
-            str(repo / "scenarios/quad_hover.toml"),
-            "--out",
-            str(out),
-            "--quiet",
-            "--no-rrd",
-            "--set",
-            "disturbances=[{kind='torque', axis='x', profile={kind='step', t0=0.2, value=1e6}}]",
-        ]
-    )
+    kick = "disturbances=[{kind='torque', axis='x', profile={kind='step', t0=0.2, value=1e6}}]"
+    rc = _fly_hover(repo, out, "--set", kick)
     assert rc == 3
     m = json.loads((out / "metrics.json").read_text())
     assert m["diverged"] is True and "t = 0.2" in m["divergence"]

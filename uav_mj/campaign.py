@@ -63,6 +63,7 @@ from uav_mj.config import parse, rng
 from uav_mj.errors import ConfigError
 from uav_mj.paths import REPO_ROOT
 from uav_mj.scenario import Scenario, _set_dotted, scenario_from_dict, scenario_to_dict
+from uav_mj.types import CLASS_NAMES
 
 # ---------------------------------------------------------------------------------------------
 # The campaign file
@@ -192,7 +193,6 @@ _OBSERVER_METRICS = (
     "false_alarm_time_s",
     "beta_error",
 )
-_CLASS_NAMES = ("healthy", "gain fault", "failure")
 
 
 @dataclass(frozen=True)
@@ -981,7 +981,7 @@ def _trace_isolation(tr: dict[str, np.ndarray], names: list[str], j: int) -> tup
         isolated = names[int(faulty[pick])]
     else:
         isolated = "none"
-    cls = _CLASS_NAMES[int(last[j])] if j >= 0 and 0 <= int(last[j]) < 3 else None
+    cls = CLASS_NAMES[int(last[j])] if j >= 0 and 0 <= int(last[j]) < len(CLASS_NAMES) else None
     return isolated, cls
 
 

@@ -15,6 +15,7 @@ import numpy as np
 from uav_mj.analysis import convergence_time, total_variation_rate
 from uav_mj.analysis import rmse as _rmse
 from uav_mj.simulation import FlightResult
+from uav_mj.types import CLASS_NAMES
 
 
 def tilt_deg(quat_wxyz: np.ndarray) -> np.ndarray:
@@ -93,8 +94,6 @@ def compute_metrics(res: FlightResult) -> dict[str, Any]:
     return out
 
 
-#: Names of the bank's classes (trace ``fault_class`` 0, 1, 2).
-CLASS_NAMES = ("healthy", "gain fault", "failure")
 #: Fraction of a fault window, at its end, over which β̂ is compared with the truth.
 BETA_TAIL_FRACTION = 1.0 / 3.0
 #: β below which seed 001 calls a lift-factor deviation environmental, not a fault (§2).

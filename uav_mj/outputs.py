@@ -31,6 +31,17 @@ def json_safe(x: Any, *, inf_as_str: bool = True) -> Any:
     return x
 
 
+def cell(x: Any, nd: int = 3) -> str:
+    """A markdown table cell: "—" for missing/non-finite, yes/no for booleans, ``nd`` decimals."""
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "—"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, float | int):
+        return f"{x:.{nd}f}"
+    return str(x)
+
+
 def write_json(path: str | Path, obj: Any, *, indent: int = 1, inf_as_str: bool = False) -> None:
     """Write ``obj`` as JSON (through :func:`json_safe`), with a final newline."""
     Path(path).write_text(json.dumps(json_safe(obj, inf_as_str=inf_as_str), indent=indent) + "\n")

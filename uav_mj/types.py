@@ -59,6 +59,10 @@ class ReferenceSample:
     yaw_acc: float = 0.0
 
 
+#: Names of the diagnosis classes, indexed by ``Diagnosis.fault_class`` (0, 1, 2).
+CLASS_NAMES = ("healthy", "gain fault", "failure")
+
+
 @dataclass(slots=True)
 class Diagnosis:
     """Output of a fault-observer bank, per actuator.

@@ -42,7 +42,6 @@ from controllers.observers.backend import numba_kernel
 
 HEALTHY, GAIN_FAULT, FAILURE = 0, 1, 2
 _LOG_2PI = math.log(2.0 * math.pi)
-CLASS_NAMES = ("healthy", "gain fault", "failure")
 
 class DecisionGains(Protocol):
     """The fields of :class:`controllers.observers.ekf_bank.EKFBankGains` the decision reads."""

@@ -96,10 +96,10 @@ from typing import Literal
 import numpy as np
 
 from controllers.observers.backend import numba_kernel
-from controllers.observers.decision import CLASS_NAMES, HEALTHY, FaultDecision
+from controllers.observers.decision import HEALTHY, FaultDecision
 from uav_mj.errors import ConfigError
 from uav_mj.params import NominalParams
-from uav_mj.types import Diagnosis, Measurement
+from uav_mj.types import CLASS_NAMES, Diagnosis, Measurement
 
 __all__ = [
     "EKFBank",

@@ -48,6 +48,8 @@ class TemplateController:
 
     name = "template"
     output = "wrench"
+    #: compiled twin for the fast path (optional: without it the flight runs in Python)
+    kernel = "controllers.compiled.template"
     Gains = TemplateGains
     telemetry_names = ("e_z",)
 

@@ -36,6 +36,10 @@ class SimSpec:
     dt_physics: float = field(default=0.001, metadata=rng(gt=0, le=0.01))
     seed: int = field(default=0, metadata=rng(ge=0))
     integrator: Literal["implicitfast", "implicit", "RK4", "Euler"] = "implicitfast"
+    #: control-callback implementation: "python" (every component a Python object), "compiled"
+    #: (the same callback as machine code, uav_mj/fastpath.py; needs kernels for the controller
+    #: and observer), "auto" (compiled when both have kernels, else python)
+    backend: Literal["auto", "python", "compiled"] = "auto"
 
     def __post_parse__(self, source: str | None, prefix: str) -> None:
         if self.airframe not in AIRFRAMES:

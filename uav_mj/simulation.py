@@ -227,6 +227,17 @@ class Simulation:
         self._u = np.zeros(p.nu)
         self._step = 0
         self._j = 0
+        from uav_mj import fastpath
+
+        why_not = fastpath.unavailable_reason(self)
+        if sc.sim.backend == "compiled" and why_not is not None:
+            raise ConfigError(
+                f"sim.backend = 'compiled' is not possible: {why_not}", source=src,
+                key="sim.backend",
+            )
+        #: "python" or "compiled": the control callback this flight runs
+        self.backend = "compiled" if sc.sim.backend != "python" and why_not is None else "python"
+        self._fast: Any = None
 
     @property
     def diagnosis(self) -> Diagnosis | None:
@@ -384,6 +395,8 @@ class Simulation:
         if previous is not None:
             raise RuntimeError("another MuJoCo control callback is installed; one flight at a time")
         t_wall = time.perf_counter()
+        if self.backend == "compiled":
+            return self._run_compiled(bar, on_sample, sample_every, t_wall)
         mujoco.set_mjcb_control(self._callback)
         steps = 0
         try:
@@ -416,6 +429,11 @@ class Simulation:
                 bar.close()
         wall = time.perf_counter() - t_wall
         events = list(getattr(self.observer, "events", [])) if self.observer else []
+        return self._result(wall, steps, diverged, reason, events)
+
+    def _result(
+        self, wall: float, steps: int, diverged: bool, reason: str | None, events: list
+    ) -> FlightResult:
         return FlightResult(
             scenario=self.sc,
             trace=self.trace.finalize(),
@@ -429,6 +447,50 @@ class Simulation:
             observer_gains=self.observer_gains,
             rest_height_m=self.rest_height,
         )
+
+    def _run_compiled(
+        self,
+        bar: Any,
+        on_sample: Callable[[Simulation, int], None] | None,
+        sample_every: int,
+        t_wall: float,
+    ) -> FlightResult:
+        """:meth:`run` through the compiled callback (:mod:`uav_mj.fastpath`)."""
+        from uav_mj.fastpath import CompiledFlight
+
+        if self._fast is None:
+            self._fast = CompiledFlight(self)
+        fast = self._fast
+        fast.reset()
+        # the trace's wall time starts after the one-off kernel preparation above
+        t_wall = time.perf_counter()
+        div = self.ctrl_div
+        every = sample_every if (on_sample is not None and sample_every) else 0
+        if bar is not None:
+            every = min(every, 100 * div) if every else 100 * div
+
+        def on_chunk(steps: int) -> None:
+            if on_sample is not None and every and sample_every and steps % sample_every == 0:
+                on_sample(self, steps)
+            if bar is not None:
+                bar.n = round(self.data.time, 3)
+                bar.refresh()
+
+        if on_sample is not None and sample_every:
+            on_sample(self, 0)
+        try:
+            steps, div_info = fast.run(
+                self.n_steps, on_chunk if every else None, every or self.n_steps
+            )
+        finally:
+            if bar is not None:
+                bar.close()
+        wall = time.perf_counter() - t_wall
+        diverged, reason = False, None
+        if div_info is not None:
+            diverged, reason = True, f"{div_info[0]} (t = {div_info[1]:.3f} s)"
+        events = list(getattr(fast, "events", [])) if self.observer else []
+        return self._result(wall, steps, diverged, reason, events)
 
     def _callback_final(self, d: mujoco.MjData) -> None:
         """Record the state at the end time (no control applied after it)."""

@@ -1,0 +1,57 @@
+"""Array layouts shared by the compiled flight path and the compiled controller kernels.
+
+The compiled path (``uav_mj/fastpath.py``) runs the whole control callback in machine code: a
+numba ``cfunc`` installed as MuJoCo's ``mjcb_control``. A controller that wants to fly there
+provides, next to its Python class, a kernel module in this package with
+
+``pack(ctrl) -> (P, S0)``
+    from a constructed (and reset) Python controller: ``P`` float64 parameters (constant for the
+    flight), ``S0`` float64 state right after ``ctrl.reset()``.
+``step(P, S, meas, ref, aux, out) -> None``
+    ``@njit(cache=True)``; one ``compute`` of the Python class, state ``S`` updated in place.
+
+Every array is float64 and 1-D. The layouts below are the only contract between the two
+sides; the Python classes stay the reference implementation and the kernels are tested equal
+to them (``tests/test_compiled_*.py``).
+"""
+
+from __future__ import annotations
+
+#: Largest actuator count a kernel must handle (the hex has 6).
+NU_MAX = 8
+
+# --- meas (19): the sensor buffer, = uav_mj.sensors.MEAS_LAYOUT
+M_OMEGA = 0  # gyro, body rad/s (3)
+M_ACC = 3  # accelerometer, body m/s² (3)
+M_POS = 6  # position, world m (3)
+M_VEL = 9  # velocity, world m/s (3)
+M_QUAT = 12  # attitude quaternion w, x, y, z (4)
+M_EULER = 16  # roll, pitch, yaw, rad (3)
+MEAS_N = 19
+
+# --- ref (12): a ReferenceSample
+R_POS = 0  # (3)
+R_VEL = 3  # (3)
+R_ACC = 6  # (3)
+R_YAW = 9
+R_YAW_RATE = 10
+R_YAW_ACC = 11
+REF_N = 12
+
+# --- aux: time, and what the scenario's knowledge grants
+A_T = 0  # compute time t, s
+A_DIAG = 1  # 1.0 when a Diagnosis exists (an observer bank runs and has stepped), else 0.0
+A_OR_GAIN = 2  # oracle: true effectiveness 1 − ρ per actuator (NU_MAX); knowledge="oracle" only
+A_OR_BIAS = A_OR_GAIN + NU_MAX  # oracle: true actuator bias f (NU_MAX)
+A_OR_DIST = A_OR_BIAS + NU_MAX  # oracle: channel disturbance [d_z, d_φ, d_θ, d_ψ] (4)
+A_EST_GAIN = A_OR_DIST + 4  # Diagnosis.est_gain (NU_MAX)
+A_CLASS = A_EST_GAIN + NU_MAX  # Diagnosis.fault_class as floats 0/1/2 (NU_MAX)
+A_ISOLATED = A_CLASS + NU_MAX  # Diagnosis.isolated (−1: none)
+AUX_N = A_ISOLATED + 1
+
+# --- out: what compute returns, plus what the recorder logs
+O_CMD = 0  # output "wrench": [Fz, τx, τy, τz]; output "actuators": nu commands (NU_MAX)
+O_RPY = O_CMD + NU_MAX  # desired_rpy (3)
+O_TEL = O_RPY + 3  # telemetry, in telemetry_names order (TEL_MAX)
+TEL_MAX = 32
+OUT_N = O_TEL + TEL_MAX

@@ -1,0 +1,255 @@
+"""The compiled flight path flies the Python path's flight, bit for bit.
+
+``uav_mj/fastpath.py`` runs the control callback as machine code. Its faults, environment,
+sensors, reference, allocator and recorder mirror the Python components in the same operation
+order; flown with the template controller (whose kernel is a line-by-line copy), every trace
+array must be *identical* to the Python path's, for every scenario feature.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from tests.conftest import make_scenario
+from uav_mj.errors import ConfigError
+from uav_mj.sensors import PIXHAWK_MOCAP_NOISE
+from uav_mj.simulation import Simulation
+
+
+def _fly_both(airframe: str = "pixhawk_quad", **tables):
+    sim_t = tables.pop("sim", {})
+    runs = []
+    for backend in ("python", "compiled"):
+        sim = Simulation(make_scenario(airframe, sim={**sim_t, "backend": backend}, **tables))
+        assert sim.backend == backend
+        runs.append(sim.run())
+    return runs
+
+
+def _assert_identical(a, b):
+    assert a.physics_steps == b.physics_steps
+    assert a.diverged == b.diverged
+    assert set(a.trace) == set(b.trace)
+    for k, x in a.trace.items():
+        y = b.trace[k]
+        assert x.shape == y.shape, k
+        if x.dtype.kind in "fiu":
+            assert np.array_equal(x, y, equal_nan=True), (
+                f"{k}: max |Δ| = {np.nanmax(np.abs(x.astype(float) - y.astype(float))):.3g}"
+            )
+        else:
+            assert (x == y).all(), k
+
+
+TEMPLATE = {"name": "template"}
+
+
+@pytest.mark.parametrize(
+    "airframe, extra",
+    [
+        # noise with 100 Hz motion capture (sample and hold), faults of every kind and profile
+        (
+            "pixhawk_quad",
+            {
+                "reference": {"kind": "step", "pos_w": [0.5, -0.3, 1.2], "yaw": 0.4, "t0": 0.2},
+                "sensors": PIXHAWK_MOCAP_NOISE,
+                "faults": [
+                    {"actuator": "rotor3", "type": "loss",
+                     "profile": {"kind": "step", "t0": 0.4, "value": 0.3}},
+                    {"actuator": "rotor1", "type": "loss",
+                     "profile": {"kind": "ramp", "t0": 0.6, "duration": 0.5, "value": 0.2}},
+                    {"actuator": "rotor2", "type": "bias",
+                     "profile": {"kind": "sine", "t0": 0.3, "amplitude": 0.2,
+                                 "frequency_hz": 2.0, "phase_rad": 0.1, "offset": 0.05}},
+                    {"actuator": "rotor1", "type": "loss",
+                     "profile": {"kind": "constant", "value": 0.05, "t0": 0.1, "t1": 1.3}},
+                ],
+            },
+        ),
+        # mean wind + Gauss–Markov gusts (vertical too) through drag, sensor biases
+        (
+            "pixhawk_quad",
+            {
+                "wind": {"mean_w": [1.5, -0.5, 0.0], "gust_std": 0.4, "gust_tau_s": 0.3,
+                         "vertical_gusts": True},
+                "sensors": {"gyro": {"noise_std": 0.003, "bias": [0.01, -0.02, 0.0]},
+                            "attitude": {"noise_std": 0.0, "bias": [0.01, 0.0, -0.01]},
+                            "position": {"noise_std": 0.002, "rate_hz": 50.0}},
+                "reference": {"kind": "helix", "center_w": [0.0, 0.0, 1.0], "radius": 0.3,
+                              "omega": 1.5, "climb_rate": 0.1},
+            },
+        ),
+        # seed 000's disturbance kinds on the wrench benchmark; waypoints with yaw
+        (
+            "wrench_quad",
+            {
+                "disturbances": [
+                    {"kind": "accel", "axis": "z",
+                     "profile": {"kind": "sine", "t0": 0.2, "amplitude": 0.5,
+                                 "frequency_hz": 1.0}},
+                    {"kind": "ang_accel", "axis": "x",
+                     "profile": {"kind": "step", "t0": 0.5, "value": 0.3}},
+                    {"kind": "torque", "axis": "y",
+                     "profile": {"kind": "ramp", "t0": 0.3, "duration": 0.4, "value": 0.01}},
+                    {"kind": "force", "axis": "x",
+                     "profile": {"kind": "step", "t0": 0.8, "t1": 1.2, "value": 0.4}},
+                ],
+                "reference": {"kind": "waypoints", "start_w": [0.0, 0.0, 1.0],
+                              "points": [[0.3, 0.2, 1.2, 0.3], [0.0, 0.4, 1.0, -0.2]],
+                              "segment_s": 0.7},
+                "sensors": PIXHAWK_MOCAP_NOISE,
+            },
+        ),
+        # the hex: six rotors, a failure from 0.5 s, a 500 Hz controller
+        (
+            "tilted_hex",
+            {
+                "faults": [{"actuator": "rotor5", "type": "failure", "t0": 0.5}],
+                "controller": {"name": "template", "rate_hz": 500.0},
+                "sensors": PIXHAWK_MOCAP_NOISE,
+            },
+        ),
+    ],
+    ids=["quad-faults-noise", "quad-wind-helix", "wrench-disturbances-waypoints", "hex-failure"],
+)
+def test_compiled_flight_equals_the_python_flight_bit_for_bit(airframe, extra):
+    tables = {"controller": TEMPLATE, **extra, "sim": {"duration_s": 1.5, "seed": 3}}
+    a, b = _fly_both(airframe, **tables)
+    assert not a.diverged
+    _assert_identical(a, b)
+
+
+def test_fault_aware_allocation_matches_the_python_allocator():
+    # knowledge = "oracle": the allocator rebuilds its pseudo-inverse on every fault change
+    # (numba's LAPACK vs NumPy's: equal to round-off, not bit for bit)
+    faults = [
+        {"actuator": "rotor3", "type": "loss",
+         "profile": {"kind": "ramp", "t0": 0.3, "duration": 0.5, "value": 0.4}},
+        {"actuator": "rotor2", "type": "bias",
+         "profile": {"kind": "sine", "t0": 0.2, "amplitude": 0.3, "frequency_hz": 1.0}},
+    ]
+    a, b = _fly_both("pixhawk_quad", controller={**TEMPLATE, "knowledge": "oracle"},
+                     faults=faults, sim={"duration_s": 1.5})
+    for k in ("pos_w", "quat_wxyz", "thrust_cmd", "actuator_force", "wrench_cmd"):
+        np.testing.assert_allclose(b.trace[k], a.trace[k], rtol=0, atol=1e-12, err_msg=k)
+    # the oracle allocation really differs from the nominal one (the test can fail)
+    c = Simulation(make_scenario("pixhawk_quad", controller=TEMPLATE, faults=faults,
+                                 sim={"duration_s": 1.5})).run()
+    assert np.abs(c.trace["thrust_cmd"] - a.trace["thrust_cmd"]).max() > 1e-3
+
+
+def test_compiled_flight_is_deterministic_and_rerunnable():
+    sc = make_scenario(
+        "pixhawk_quad", controller=TEMPLATE, sensors=PIXHAWK_MOCAP_NOISE,
+        wind={"mean_w": [1.0, 0.0, 0.0], "gust_std": 0.3}, sim={"duration_s": 1.0, "seed": 7},
+    )
+    sim = Simulation(sc)
+    assert sim.backend == "compiled"
+    r1, r2 = sim.run(), sim.run()
+    r3 = Simulation(sc).run()
+    _assert_identical(r1, r2)
+    _assert_identical(r1, r3)
+    # and another seed gives other noise
+    other = Simulation(
+        make_scenario("pixhawk_quad", controller=TEMPLATE, sensors=PIXHAWK_MOCAP_NOISE,
+                      wind={"mean_w": [1.0, 0.0, 0.0], "gust_std": 0.3},
+                      sim={"duration_s": 1.0, "seed": 8})
+    ).run()
+    assert not np.array_equal(r1.trace["meas_pos_w"], other.trace["meas_pos_w"])
+
+
+def test_a_flight_longer_than_the_noise_tables_stays_identical():
+    # 12 s at 1 kHz: several refills of the 2048-row sensor and 4096-row gust tables
+    tables = {"controller": TEMPLATE, "sensors": PIXHAWK_MOCAP_NOISE,
+              "wind": {"gust_std": 0.2}, "sim": {"duration_s": 12.0}}
+    a, b = _fly_both("pixhawk_quad", **tables)
+    _assert_identical(a, b)
+
+
+def test_the_compiled_time_stamps_are_mujocos_time():
+    sim = Simulation(make_scenario("pixhawk_quad", controller={**TEMPLATE, "rate_hz": 500.0},
+                                   sim={"duration_s": 0.5, "dt_physics": 0.002}))
+    res = sim.run()
+    assert sim.backend == "compiled"
+    assert res.trace["t"][-1] == sim.data.time
+    assert len(res.trace["t"]) == 251
+
+
+def test_blow_up_stops_the_compiled_flight_and_keeps_the_log():
+    # the same 1e6 N·m kick as test_flight's Python-path test
+    sc = make_scenario(
+        "pixhawk_quad",
+        controller=TEMPLATE,
+        sim={"duration_s": 5.0},
+        disturbances=[
+            {"kind": "torque", "axis": "x", "profile": {"kind": "step", "t0": 0.3, "value": 1e6}}
+        ],
+    )
+    sim = Simulation(sc)
+    assert sim.backend == "compiled"
+    res = sim.run()
+    assert res.diverged and "t = 0.30" in res.divergence
+    # checked at every control tick here: the log ends at the blow-up
+    assert 300 <= len(res.trace["t"]) <= 302
+    assert np.isfinite(res.trace["pos_w"]).all()
+    assert mujoco.get_mjcb_control() is None
+
+
+def test_non_finite_command_is_a_divergence_on_the_compiled_path(monkeypatch):
+    import controllers.compiled.template as kernel
+
+    real_pack = kernel.pack
+
+    def nan_pack(ctrl):
+        P, S = real_pack(ctrl)
+        P[4] = math.nan  # the mass: Fz becomes NaN
+        return P, S
+
+    monkeypatch.setattr(kernel, "pack", nan_pack)
+    sim = Simulation(make_scenario("pixhawk_quad", controller=TEMPLATE,
+                                   sim={"duration_s": 0.5}))
+    res = sim.run()
+    assert sim.backend == "compiled"
+    assert res.diverged and "non-finite command" in res.divergence
+    assert "t = 0.000" in res.divergence
+    assert len(res.trace["t"]) == 0
+    assert mujoco.get_mjcb_control() is None
+
+
+def test_backend_choice_and_its_errors():
+    # a controller without a kernel flies the Python path under "auto" ...
+    sim = Simulation(make_scenario("pixhawk_quad", controller={"name": "nftsmc"}))
+    assert sim.backend == "python"
+    # ... and is a clear error when the scenario insists on the compiled path
+    with pytest.raises(ConfigError) as err:
+        Simulation(make_scenario("pixhawk_quad", controller={"name": "nftsmc"},
+                                 sim={"backend": "compiled"}))
+    msg = str(err.value)
+    assert "sim.backend" in msg and "nftsmc" in msg and "kernel" in msg
+    with pytest.raises(ConfigError) as err:
+        make_scenario("pixhawk_quad", sim={"backend": "numba"})
+    assert "sim.backend" in str(err.value)
+    assert Simulation(make_scenario("pixhawk_quad", controller=TEMPLATE,
+                                    sim={"backend": "python"})).backend == "python"
+
+
+def test_video_sampling_sees_the_compiled_state():
+    # the renderer's hook reads trace.n, the fault truth and data while the flight runs
+    sc = make_scenario("pixhawk_quad", controller=TEMPLATE, sim={"duration_s": 1.0},
+                       faults=[{"actuator": "rotor2", "type": "failure", "t0": 0.5}])
+    seen = []
+
+    def hook(sim, step):
+        seen.append((step, sim.trace.n, bool(sim.faults.failed[1]), sim.data.time))
+
+    sim = Simulation(sc)
+    sim.run(on_sample=hook, sample_every=100)
+    assert sim.backend == "compiled"
+    assert [s[0] for s in seen] == list(range(0, 1001, 100))
+    for step, n, failed, t in seen[1:]:
+        assert n == step  # one sample per control step so far
+        assert failed == (t > 0.5 + 1e-9)

@@ -1,0 +1,82 @@
+"""Raw-pointer helpers for the compiled flight path (numba intrinsics, MjData field addresses).
+
+The compiled control callback is a numba ``cfunc`` with MuJoCo's signature
+``void(const mjModel*, mjData*)``; it finds its arrays through a table of addresses (the
+*slot*, :mod:`uav_mj.fastpath`). These intrinsics turn an ``int64`` address back into a typed
+pointer that ``numba.carray`` can view. Nothing here allocates or calls Python.
+"""
+
+from __future__ import annotations
+
+import ctypes
+
+import mujoco
+import numpy as np
+from numba import types
+from numba.extending import intrinsic
+
+
+def _pointer_intrinsic(elem: types.Type):
+    @intrinsic
+    def to_ptr(typingctx, addr):
+        sig = types.CPointer(elem)(types.int64)
+
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], context.get_value_type(types.CPointer(elem)))
+
+        return sig, codegen
+
+    return to_ptr
+
+
+ptr_f64 = _pointer_intrinsic(types.float64)
+ptr_i64 = _pointer_intrinsic(types.int64)
+ptr_i32 = _pointer_intrinsic(types.int32)
+ptr_i8 = _pointer_intrinsic(types.int8)
+
+
+def address(a: np.ndarray) -> int:
+    """Address of a C-contiguous array's first element (the array must outlive its use)."""
+    if not a.flags.c_contiguous:
+        raise ValueError("the compiled path needs C-contiguous arrays")
+    return int(a.ctypes.data)
+
+
+_TIME_OFFSET: int | None = None
+
+
+def time_address(d: mujoco.MjData) -> int:
+    """Address of ``mjData.time``.
+
+    The Python bindings expose ``time`` as a value, not an array, so its offset inside the
+    struct is found once per process: write a sentinel into ``d.time`` and look for it among the
+    struct's leading words, which end at the ``qpos`` pointer (a field declared after ``time``
+    in ``mjdata.h``). The search never reads past that pointer, so it stays inside the struct.
+    """
+    global _TIME_OFFSET
+    base = int(d._address)
+    if _TIME_OFFSET is None:
+        qpos_ptr = int(d.qpos.ctypes.data)
+        saved = d.time
+        try:
+            words = (ctypes.c_uint64 * 1).from_address
+            limit = 1 << 16  # words; mjData's header (stats, timers) is far smaller
+            end = None
+            for i in range(limit):
+                if words(base + 8 * i)[0] == qpos_ptr:
+                    end = i
+                    break
+            if end is None:
+                raise RuntimeError("cannot locate mjData.qpos inside the struct")
+            hits = []
+            for sentinel in (1234567.890625, 7654321.015625):
+                d.time = sentinel
+                bits = np.float64(sentinel).view(np.uint64)
+                hits.append({i for i in range(end) if words(base + 8 * i)[0] == bits})
+            both = hits[0] & hits[1]
+            if len(both) != 1:
+                raise RuntimeError("cannot locate mjData.time inside the struct")
+            _TIME_OFFSET = 8 * both.pop()
+        finally:
+            d.time = saved
+    return base + _TIME_OFFSET

@@ -11,6 +11,7 @@ environment and recording, all in Python.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import platform
 import sys
@@ -23,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import mujoco
 import numpy as np
 
+from uav_mj.errors import ConfigError
 from uav_mj.scenario import load_scenario, scenario_from_dict
 from uav_mj.sensors import PIXHAWK_MOCAP_NOISE
 from uav_mj.simulation import Simulation
@@ -47,20 +49,34 @@ def bare_mujoco_us(model: mujoco.MjModel, steps: int = 20000) -> float:
     return best
 
 
+def with_backend(sc, backend: str):
+    """The scenario with ``sim.backend`` set (python / compiled)."""
+    return dataclasses.replace(sc, sim=dataclasses.replace(sc.sim, backend=backend))
+
+
 def bench_scenario(sc, repeats: int = 3) -> dict:
-    """µs per physics step of a full flight (best of ``repeats``), and the bare-MuJoCo ratio."""
+    """µs per physics step of a full flight (best of ``repeats``), and the bare-MuJoCo ratio.
+
+    ``cold_s`` is the first flight's whole cost from scratch in this process: building the
+    scene and, on the compiled path, loading the cached kernels and compiling the callback.
+    """
+    t0 = time.perf_counter()
     sim = Simulation(sc)
-    best = float("inf")
-    for _ in range(repeats):
+    res = sim.run()
+    cold = time.perf_counter() - t0
+    best = res.wall_s / res.physics_steps * 1e6
+    for _ in range(repeats - 1):
         res = sim.run()
         best = min(best, res.wall_s / res.physics_steps * 1e6)
     bare = bare_mujoco_us(sim.model)
     return {
+        "backend": sim.backend,
         "us_per_step": best,
         "bare_us": bare,
         "ratio": best / bare,
         "rtf": 1e6 * sc.sim.dt_physics / best,
         "diverged": res.diverged,
+        "cold_s": cold,
     }
 
 
@@ -130,11 +146,18 @@ def flight_cases(duration: float) -> list[tuple[str, object]]:
         ("scenarios/s002_step.toml", "pixhawk_quad · ftsmc · S002 step"),
         ("scenarios/s000_quad.toml", "pixhawk_quad · rgftsmc · S000 faults"),
         ("scenarios/s000_fault.toml", "wrench_quad · rgftsmc · S000 faults"),
-        ("scenarios/s001_flight.toml", "tilted_hex · bsmc + EKF bank · S001 flight"),
+        ("scenarios/s001_flight.toml", "tilted_hex · bsmc + EKF bank 1 kHz · S001 flight"),
     ):
         p = REPO / path
         if p.exists():
             cases.append((label, load_scenario(p, ["output.rrd=false"], duration=duration)))
+    p = REPO / "scenarios/s001_flight.toml"
+    if p.exists():
+        sc = load_scenario(
+            p, ["output.rrd=false", "observer.rate_hz=500.0", "controller.rate_hz=500.0"],
+            duration=duration,
+        )
+        cases.append(("tilted_hex · bsmc + EKF bank 500 Hz · S001 flight", sc))
     return cases
 
 
@@ -151,8 +174,10 @@ def rotorpy_line(python: str | None, ours: dict[str, float]) -> str:
         return f"RotorPy: not available with {exe} ({last}); pip install rotorpy"
     rtf = float(proc.stdout.strip().splitlines()[-1])
     line = f"RotorPy 3 SE3 hover, 1 kHz: {rtf:.2f}× real time"
-    if "first" in ours:
-        line += f"; uav-mj quad PID hover: {ours['first']:.0f}× ({ours['first'] / rtf:.0f}× faster)"
+    for key, what in (("first", "python"), ("first_compiled", "compiled")):
+        if key in ours:
+            line += (f"; uav-mj quad PID hover ({what}): {ours[key]:.0f}× "
+                     f"({ours[key] / rtf:.0f}× faster)")
     return line
 
 
@@ -186,16 +211,28 @@ def main(argv: list[str] | None = None) -> int:
         f"Python {platform.python_version()}, MuJoCo {mujoco.__version__}, numpy {np.__version__}"
     )
     if "flights" in sections:
-        print("\n| flight | µs / physics step | bare MuJoCo µs | ratio | real-time factor |")
-        print("|---|---:|---:|---:|---:|")
+        print(
+            "\n| flight | backend | µs / physics step | bare MuJoCo µs | ratio | real-time factor "
+            "| first flight from scratch, s |"
+        )
+        print("|---|---|---:|---:|---:|---:|---:|")
         for label, sc in flight_cases(duration):
-            r = bench_scenario(sc, repeats=1 if a.quick else 3)
-            ours_rtf.setdefault("first", r["rtf"])
-            flag = " (diverged)" if r["diverged"] else ""
-            print(
-                f"| {label}{flag} | {r['us_per_step']:.1f} | {r['bare_us']:.2f} | "
-                f"{r['ratio']:.1f}× | {r['rtf']:.0f}× |"
-            )
+            for backend in ("python", "compiled"):
+                try:
+                    r = bench_scenario(with_backend(sc, backend), repeats=1 if a.quick else 3)
+                except ConfigError as exc:  # no kernel for this controller/observer
+                    why = str(exc).split("possible: ")[-1]
+                    print(f"| {label} | {backend} | n/a: {why} | | | | |")
+                    continue
+                if backend == "python":
+                    ours_rtf.setdefault("first", r["rtf"])
+                else:
+                    ours_rtf.setdefault("first_compiled", r["rtf"])
+                flag = " (diverged)" if r["diverged"] else ""
+                print(
+                    f"| {label}{flag} | {backend} | {r['us_per_step']:.1f} | {r['bare_us']:.2f} "
+                    f"| {r['ratio']:.1f}× | {r['rtf']:.0f}× | {r['cold_s']:.2f} |"
+                )
     if a.profile and "flights" in sections:
         for label, sc in flight_cases(duration):
             prof = component_profile(sc)

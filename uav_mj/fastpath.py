@@ -105,12 +105,12 @@ GUST_BLOCK = 4096  # = Environment's gust block
 # ------------------------------------------------------------------------------------------
 # Kernel building blocks
 # ------------------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _f(s, i):
     return carray(ptr_f64(s[2 * i]), (s[2 * i + 1],))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _i(s, i):
     return carray(ptr_i64(s[2 * i]), (s[2 * i + 1],))
 
@@ -432,7 +432,7 @@ def _reference(s, cfg, t):
 AO_P, AO_BB, AO_LO, AO_HI, AO_ACT, AO_HB, AO_G, AO_B, AO_BMAT = range(9)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _alloc_offsets(nu):
     o_p = 0
     o_bb = 4 * nu

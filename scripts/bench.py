@@ -88,7 +88,7 @@ def component_profile(sc, n: int = 3000) -> dict[str, float]:
     """
     import timeit
 
-    sim = Simulation(sc)
+    sim = Simulation(with_backend(sc, "python"))  # the Python components, one by one
     res = sim.run()
     d = sim.data
     meas = sim.sensors.read(d.time, 0)

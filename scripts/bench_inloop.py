@@ -1,5 +1,8 @@
 """In-loop cost of each Python component of a flight, by switching them off one at a time.
 
+This attributes the *Python* callback (``sim.backend = "python"``); the compiled path
+(``uav_mj/fastpath.py``) is measured as a whole by ``scripts/bench.py``.
+
     python scripts/bench_inloop.py [--scenario scenarios/s002_step.toml] [--duration 3]
 
 Timed alone (``scripts/bench.py --profile``) each component looks cheaper than it is inside the
@@ -41,7 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=3.0)
     ap.add_argument("--repeats", type=int, default=3)
     a = ap.parse_args(argv)
-    sc = load_scenario(a.scenario, ["output.rrd=false"], duration=a.duration)
+    # the Python callback: its components are what this script switches off
+    sc = load_scenario(a.scenario, ["output.rrd=false", 'sim.backend="python"'],
+                       duration=a.duration)
     sim = Simulation(sc)
     if sim.controller.output != "wrench":
         print("this attribution needs a controller with output = 'wrench'", file=sys.stderr)

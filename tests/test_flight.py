@@ -149,7 +149,8 @@ def test_divergence_stops_the_flight_with_a_message_and_keeps_the_log():
 
 
 def test_callback_is_removed_when_the_controller_raises():
-    sim = Simulation(make_scenario("pixhawk_quad", sim={"duration_s": 0.5}))
+    # the Python callback: a monkeypatched compute is what it calls
+    sim = Simulation(make_scenario("pixhawk_quad", sim={"duration_s": 0.5, "backend": "python"}))
 
     def boom(*_a, **_k):
         raise ZeroDivisionError("controller bug")
@@ -161,7 +162,7 @@ def test_callback_is_removed_when_the_controller_raises():
 
 
 def test_nan_command_is_a_divergence():
-    sim = Simulation(make_scenario("pixhawk_quad", sim={"duration_s": 0.5}))
+    sim = Simulation(make_scenario("pixhawk_quad", sim={"duration_s": 0.5, "backend": "python"}))
     sim.controller.compute = lambda *a: np.full(4, np.nan)
     res = sim.run()
     assert res.diverged and "non-finite command" in res.divergence

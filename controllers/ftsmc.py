@@ -125,6 +125,8 @@ class FTSMC(CascadeBase):
 
     name = "ftsmc"
     output = "wrench"
+    #: compiled twin for the fast flight path (uav_mj/fastpath.py), tested equal to compute
+    kernel = "controllers.compiled.ftsmc"
     Gains = FTSMCGains
 
     def __init__(self, ctx: ControllerContext, gains: FTSMCGains | None = None):

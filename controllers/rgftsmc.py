@@ -188,6 +188,8 @@ class RGFTSMC(CascadeBase):
 
     name = "rgftsmc"
     output = "wrench"
+    #: compiled twin for the fast flight path (uav_mj/fastpath.py), tested equal to compute
+    kernel = "controllers.compiled.rgftsmc"
     Gains = RGFTSMCGains
 
     def __init__(self, ctx: ControllerContext, gains: RGFTSMCGains | None = None):

@@ -253,3 +253,30 @@ def test_video_sampling_sees_the_compiled_state():
     for step, n, failed, t in seen[1:]:
         assert n == step  # one sample per control step so far
         assert failed == (t > 0.5 + 1e-9)
+
+
+def _scenario_both(path: str, *overrides: str):
+    from uav_mj.scenario import load_scenario
+
+    out = []
+    for backend in ("python", "compiled"):
+        sim = Simulation(load_scenario(path, [*overrides, f'sim.backend="{backend}"']))
+        assert sim.backend == backend
+        out.append(sim.run())
+    return out
+
+
+def test_seed002_ftsmc_flight_is_the_same_on_both_backends(repo):
+    a, b = _scenario_both(str(repo / "scenarios/s002_step.toml"), "sim.duration_s=2.0")
+    _assert_identical(a, b)
+
+
+def test_seed000_rgftsmc_oracle_flight_agrees_to_round_off(repo):
+    # oracle knowledge re-allocates through numba's pseudo-inverse: round-off, not bits
+    a, b = _scenario_both(str(repo / "scenarios/s000_quad.toml"), "sim.duration_s=13.0")
+    assert not a.diverged and not b.diverged
+    for k in ("pos_w", "quat_wxyz", "vel_w", "omega_b"):
+        np.testing.assert_allclose(b.trace[k], a.trace[k], rtol=0, atol=1e-10, err_msg=k)
+    np.testing.assert_allclose(b.trace["thrust_cmd"], a.trace["thrust_cmd"], atol=1e-9)
+    # the faults of S000 begin at 12 s, so the oracle path is exercised
+    assert (a.trace["fault_gain"] < 1.0).any()

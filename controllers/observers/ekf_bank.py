@@ -551,6 +551,8 @@ class EKFBank:
 
     name = "ekf_bank"
     Gains = EKFBankGains
+    #: compiled twin of :meth:`step` for the fast flight path (uav_mj/fastpath.py)
+    kernel = "controllers.observers.compiled_bank"
 
     def __init__(self, params: NominalParams, gains: EKFBankGains | None = None,
                  dt: float = 0.002):

@@ -1,0 +1,354 @@
+"""The compiled observer-bank step equals ``EKFBank.step`` (controllers/observers/compiled_bank.py).
+
+``compiled_bank.step`` is one whole ``EKFBank.step`` (motor lag, t_start logic, drag, filter,
+observability gate, decision, class changes and events, telemetry) as a numba function on flat
+arrays, for the compiled flight path. The Python bank stays the reference.
+
+Inputs come from an actual flight: ``scenarios/s001_flight.toml`` (tilted hex, wind, Pixhawk-class
+IMU noise, bank at 1 kHz with R from the sensors) shortened to 0.9 s, rotor 6 losing 40 % at 0.2 s
+and rotor 5 failing at 0.5 s, after which rotors 2 and 3 are commanded to zero (the observability
+gate). Its recorded measurements and commands are replayed through a Python bank, built the way
+``uav_mj/simulation.py`` builds it, and through the compiled step, side by side, with several
+gains. At every step the whole state (lag, filters, decision, window buffer: ``state_of``), the
+telemetry, the diagnosis and the events are compared. The compiled step evaluates the numba
+backend's expressions in its order, so the two agree bit for bit (observed difference 0, and
+asserted in ``test_bit_for_bit``); elsewhere the asserted bound is 1e-12 relative to
+max(1, |value|), and 1e-9 against the numpy backend (observed ≤ 8e-15 on x and P, 1.5e-11
+absolute on the accumulated log-likelihood telemetry, whose values reach ~1e3).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+pytest.importorskip("mujoco")
+
+from numba import njit
+
+from controllers.observers import compiled_bank as cb
+from controllers.observers.ekf_bank import EKFBank, EKFBankGains
+from controllers.registry import observer_class
+from uav_mj.allocation import PseudoInverseAllocator
+from uav_mj.config import parse
+from uav_mj.params import NominalParams
+from uav_mj.rotations import rpy_to_quat
+from uav_mj.scenario import load_scenario
+from uav_mj.simulation import Simulation, _observer_noise_from_sensors
+from uav_mj.types import Measurement
+
+REPO = Path(__file__).resolve().parent.parent
+FLIGHT = REPO / "scenarios" / "s001_flight.toml"
+FAULTS = ('faults=[{actuator="rotor6", type="loss", profile={kind="step", t0=0.2, value=0.4}}, '
+          '{actuator="rotor5", type="failure", t0=0.5}]')
+TOL = 1e-12
+TOL_NUMPY = 1e-9
+#: largest difference seen per comparison (what the module docstring reports)
+MAX_DIFF: dict[str, float] = {}
+
+
+@dataclasses.dataclass
+class Inputs:
+    """What the flight's bank received at each of its steps, and how it was built."""
+
+    params: NominalParams
+    gains: EKFBankGains
+    dt: float
+    t: np.ndarray  # (n,)
+    meas: np.ndarray  # (n, 19), layout controllers/compiled/layout.py
+    u: np.ndarray  # (n, nu): the commands applied since the previous step
+    events: list
+    est_gain: np.ndarray  # (n, nu), the flight's own diagnosis
+
+
+def _bank(params: NominalParams, gains: EKFBankGains, dt: float) -> EKFBank:
+    return observer_class("ekf_bank")(params, gains, dt)
+
+
+def _measurement(row: np.ndarray) -> Measurement:
+    return Measurement(omega_b=row[0:3], acc_b=row[3:6], pos_w=row[6:9], vel_w=row[9:12],
+                       quat_wxyz=row[12:16], euler_rpy=row[16:19])
+
+
+@pytest.fixture(scope="module")
+def flight() -> Inputs:
+    sc = load_scenario(FLIGHT, [FAULTS, "sim.duration_s=0.9"])
+    sim = Simulation(sc)
+    res = sim.run()
+    assert not res.diverged, res.divergence
+    assert sim.ctrl_div == sim.obs_div == 1  # one trace row per bank step
+    tr, p = res.trace, sim.params
+    # the bank as uav_mj/simulation.py builds it
+    dt_obs = sim.obs_div * sc.sim.dt_physics
+    og = parse(observer_class(sc.observer.name).Gains, sc.observer.gains, source=sc.source,
+               prefix="observer.gains")
+    og = _observer_noise_from_sensors(og, sc, dt_obs)
+    assert og == sim.observer.gains
+    # the trace contract has no measured quaternion: rebuilt from the measured Euler angles
+    quat = tr.get("meas_quat_wxyz")
+    if quat is None:
+        quat = np.array([rpy_to_quat(*e) for e in tr["meas_euler_rpy"]])
+    meas = np.hstack([tr["meas_omega_b"], tr["meas_acc_b"], tr["meas_pos_w"], tr["meas_vel_w"],
+                      quat, tr["meas_euler_rpy"]])
+    # row j: the bank stepped before the controller, with the command of row j − 1 (row 0: the
+    # hover command Simulation.reset sets); the last row is the end sample, no bank step
+    hover = PseudoInverseAllocator(p.B4, p.ctrl_min, p.ctrl_max).allocate(
+        np.array([p.weight, 0.0, 0.0, 0.0]))
+    u = np.vstack([hover, tr["thrust_cmd"][:-2]])
+    n = len(tr["t"]) - 1
+    return Inputs(params=p, gains=og, dt=dt_obs, t=tr["t"][:n].copy(),
+                  meas=np.ascontiguousarray(meas[:n]), u=np.ascontiguousarray(u),
+                  events=res.events, est_gain=tr["est_gain"][:n].copy())
+
+
+# ------------------------------------------------------------------------------------------------
+# Comparison helpers
+# ------------------------------------------------------------------------------------------------
+
+
+def _state_regions(P: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """The state part of S: everything but the scratch and the event records."""
+    return np.concatenate([S[:cb.S_SCRATCH], S[int(P[cb.P_S_BUF]):]])
+
+
+def _diff(a: np.ndarray, b: np.ndarray, tol: float, what: str, k: int) -> float:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    same = (a == b) | (np.isnan(a) & np.isnan(b))  # ±inf (excited_since, bands) compare equal
+    with np.errstate(invalid="ignore"):
+        d = np.where(same, 0.0, np.abs(a - b))
+    bad = d > tol * np.maximum(1.0, np.where(np.isfinite(a), np.abs(a), 0.0))
+    assert not bad.any(), f"{what} differs at step {k}: max {d.max():.3g}"
+    dmax = float(d.max(initial=0.0))
+    MAX_DIFF[what] = max(MAX_DIFF.get(what, 0.0), dmax)
+    return dmax
+
+
+def _replay(inp: Inputs, gains: EKFBankGains, *, numpy_too: bool = False, event_capacity: int = 256,
+            n: int | None = None, exact: bool = False) -> dict:
+    """Step a Python bank (numba backend) and the compiled step side by side, comparing.
+
+    ``exact``: also require bit-for-bit equality (same expressions in the same order, no
+    fastmath on either side), which catches order changes far below the 1e-12 bound.
+    """
+    tol = 0.0 if exact else TOL
+    gains = dataclasses.replace(gains, backend="numba")
+    bank = _bank(inp.params, gains, inp.dt)
+    ref_np = _bank(inp.params, dataclasses.replace(gains, backend="numpy"), inp.dt) \
+        if numpy_too else None
+    P, S = cb.pack(bank, event_capacity)
+    nu = bank.nu
+    diag_out = np.zeros(2 * nu + 1)
+    tel_out = np.zeros(3 * nu)
+    seen = {"gate_closed": False, "started_at": None, "isolated": set(), "classes": set()}
+    n = len(inp.t) if n is None else n
+    for k in range(n):
+        t, row, u = float(inp.t[k]), inp.meas[k], inp.u[k]
+        m = _measurement(row)
+        dg = bank.step(t, m, u)
+        cb.step(P, S, t, row, u, diag_out, tel_out)
+        _diff(_state_regions(P, cb.state_of(bank, P)), _state_regions(P, S), tol, "state", k)
+        _diff(bank.telemetry, tel_out, tol, "telemetry", k)
+        _diff(dg.est_gain, diag_out[:nu], tol, "est_gain", k)
+        assert np.array_equal(dg.fault_class, diag_out[nu:2 * nu]), k
+        assert dg.isolated == diag_out[2 * nu], k
+        if len(bank.events) <= event_capacity:
+            assert cb.events_from_state(P, S, bank) == bank.events, k
+        if ref_np is not None:
+            dn = ref_np.step(t, m, u)
+            _diff(ref_np.x, S[cb.S_X:cb.S_X + 7 * nu].reshape(nu, 7), TOL_NUMPY, "x numpy", k)
+            _diff(ref_np.P, S[cb.S_COV:cb.S_COV + 49 * nu].reshape(nu, 7, 7), TOL_NUMPY,
+                  "P numpy", k)
+            _diff(ref_np.telemetry, tel_out, TOL_NUMPY, "telemetry numpy", k)
+            _diff(dn.est_gain, diag_out[:nu], TOL_NUMPY, "est_gain numpy", k)
+            assert np.array_equal(dn.fault_class, diag_out[nu:2 * nu]), k
+            assert dn.isolated == diag_out[2 * nu] and ref_np.events == bank.events, k
+        seen["gate_closed"] |= bool(np.isposinf(bank._excited_since).any())
+        if seen["started_at"] is None and bank._started:
+            seen["started_at"] = t
+        seen["isolated"].add(dg.isolated)
+        seen["classes"].update(int(c) for c in dg.fault_class)
+    return {"bank": bank, "P": P, "S": S, "seen": seen, "diag": diag_out, "tel": tel_out}
+
+
+# ------------------------------------------------------------------------------------------------
+# Equality over the flight
+# ------------------------------------------------------------------------------------------------
+
+
+def test_replay_reproduces_the_flight(flight):
+    """The inputs are what the flight's bank saw: replayed, it gives the flight's diagnosis."""
+    bank = _bank(flight.params, flight.gains, flight.dt)
+    est = np.array([bank.step(float(t), _measurement(r), u).est_gain
+                    for t, r, u in zip(flight.t, flight.meas, flight.u, strict=True)])
+    # the quaternion is rebuilt from Euler angles (1e-15): equal to round-off, same events
+    np.testing.assert_allclose(est, flight.est_gain, atol=1e-9)
+    assert bank.events == flight.events
+    assert [e[1].split(",")[0] for e in bank.events] == ["rotor6: gain fault", "rotor5: failure"]
+
+
+def test_flight_gains_every_step_and_numpy_backend(flight):
+    """The simulation's own gains: t_start, both fault classes, re-basing, the gate; the numpy
+    backend agrees to 1e-9."""
+    out = _replay(flight, flight.gains, numpy_too=True)
+    seen, bank = out["seen"], out["bank"]
+    assert seen["started_at"] == pytest.approx(flight.gains.t_start, abs=1.5 * flight.dt)
+    assert seen["classes"] == {0, 1, 2} and seen["isolated"] >= {-1, 4, 5}
+    assert seen["gate_closed"]  # rotors 2 and 3 switched off after the failure
+    assert len(bank.events) == 2
+    assert out["P"][cb.P_USE_DRAG] == 1.0 and out["P"][cb.P_USE_GATE] == 1.0
+
+
+def test_bit_for_bit(flight):
+    """Flight gains with a > 128-sample window (numpy's pairwise re-sum): not one bit differs."""
+    out = _replay(flight, dataclasses.replace(flight.gains, window=0.15), exact=True)
+    assert out["P"][cb.P_N_WINDOW] > 128 and out["bank"].events
+
+
+@pytest.mark.parametrize("S", [1.0, 1.04, 1.08])
+def test_fading_factor(flight, S):
+    """Seed 001's three S, with the flight's gains (events included where S fades)."""
+    out = _replay(flight, dataclasses.replace(flight.gains, S=S))
+    # without fading (S = 1) the estimates move too slowly for a class change in 0.9 s
+    assert bool(out["bank"].events) == (S > 1.0)
+
+
+@pytest.mark.parametrize("name", ["s001_observer_S100", "s001_observer_S104",
+                                  "s001_observer_S108"])
+def test_observer_scenarios_gains(flight, name):
+    """The estimation-only scenarios' gains (g0 = 0, t_start = 0.06 s, no class change)."""
+    sc = load_scenario(REPO / "scenarios" / f"{name}.toml")
+    og = parse(observer_class(sc.observer.name).Gains, sc.observer.gains, source=sc.source,
+               prefix="observer.gains")
+    og = _observer_noise_from_sensors(og, sc, flight.dt)
+    assert og.t_start == 0.06 and og.g0 == 0.0
+    out = _replay(flight, og)
+    assert out["seen"]["started_at"] == pytest.approx(0.06, abs=1.5 * flight.dt)
+    assert out["bank"].events == []
+
+
+@pytest.mark.parametrize("extra", [
+    {"model_drag": False},
+    {"min_excitation": 0.0},
+    # a window longer than 128 samples: the exact re-sum takes numpy's pairwise recursion
+    {"window": 0.15, "q_thrust_rel": 0.05, "q_gain": 1e-7},
+    {"t_start": 0.0, "confirm_time": 0.0, "hysteresis": 0.0},
+], ids=["no_drag", "no_gate", "long_window_q_thrust", "t_start_0_no_confirm"])
+def test_variants(flight, extra):
+    out = _replay(flight, dataclasses.replace(flight.gains, **extra))
+    P = out["P"]
+    if "model_drag" in extra:
+        assert P[cb.P_USE_DRAG] == 0.0
+    if "min_excitation" in extra:
+        assert P[cb.P_USE_GATE] == 0.0 and not out["seen"]["gate_closed"]
+    if "window" in extra:
+        assert P[cb.P_N_WINDOW] > 128 and P[cb.P_Q2] > 0
+    assert out["bank"].events
+
+
+def test_numpy_backend_without_drag_nor_gate(flight):
+    _replay(flight, dataclasses.replace(flight.gains, model_drag=False, min_excitation=0.0,
+                                        S=1.08), numpy_too=True, n=500)
+
+
+# ------------------------------------------------------------------------------------------------
+# Reset, events buffer, allocation
+# ------------------------------------------------------------------------------------------------
+
+
+def test_reset_semantics(flight):
+    """pack() of a flown-then-reset bank = a fresh bank; S0 restarts the compiled flight."""
+    fresh = _bank(flight.params, flight.gains, flight.dt)
+    P0, S0 = cb.pack(fresh)
+    assert np.array_equal(cb.state_of(fresh, P0), S0)  # S0 is the reset state, scratch zero
+    out = _replay(flight, flight.gains, n=700)
+    bank, P, S = out["bank"], out["P"], out["S"]
+    assert bank.events
+    P1, S1 = cb.pack(bank)  # whatever state the bank is in
+    assert np.array_equal(P1, P0) and np.array_equal(S1, S0)
+    bank.reset()
+    assert np.array_equal(cb.state_of(bank, P), S0)
+    # compiled: run, restart from S0, run again: identical
+    nu = bank.nu
+    runs = []
+    for _ in range(2):
+        S[:] = S0
+        d, tl = np.zeros(2 * nu + 1), np.zeros(3 * nu)
+        rec = []
+        for k in range(700):
+            cb.step(P, S, float(flight.t[k]), flight.meas[k], flight.u[k], d, tl)
+            rec.append(np.concatenate([d, tl]))
+        runs.append((np.array(rec), _state_regions(P, S), cb.events_from_state(P, S)))
+    assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
+    assert runs[0][2] == runs[1][2] == _bank_events(flight, 700)
+
+
+def _bank_events(inp: Inputs, n: int) -> list:
+    bank = _bank(inp.params, inp.gains, inp.dt)
+    for k in range(n):
+        bank.step(float(inp.t[k]), _measurement(inp.meas[k]), inp.u[k])
+    return bank.events
+
+
+def test_event_buffer_overflow_is_counted(flight):
+    out = _replay(flight, flight.gains, event_capacity=1)
+    P, S, bank = out["P"], out["S"], out["bank"]
+    assert len(bank.events) == 2 and S[cb.S_EV_N] == 1 and S[cb.S_EV_LOST] == 1
+    with pytest.warns(UserWarning, match="1 class change"):
+        assert cb.events_from_state(P, S) == bank.events[:1]
+    P0, S0 = cb.pack(bank, event_capacity=0)
+    d, tl = np.zeros(2 * bank.nu + 1), np.zeros(3 * bank.nu)
+    for k in range(len(flight.t)):
+        cb.step(P0, S0, float(flight.t[k]), flight.meas[k], flight.u[k], d, tl)
+    assert S0[cb.S_EV_N] == 0 and S0[cb.S_EV_LOST] == 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert cb.events_from_state(P0, S0) == []
+    assert cb.diagnosis(P0, d).isolated == bank.decision.isolated
+
+
+@njit
+def _drive(P, S, t, meas, u, diag_out, tel_out, n):
+    for k in range(n):
+        cb.step(P, S, t[k], meas[k], u[k], diag_out, tel_out)
+
+
+def test_step_does_not_allocate(flight):
+    """No NRT allocation per step (numba's allocation counters, around a compiled loop)."""
+    try:
+        from numba.core.runtime import _nrt_python, rtsys
+        _nrt_python.memsys_enable_stats()
+    except (ImportError, AttributeError):  # pragma: no cover - numba internals moved
+        pytest.skip("numba's allocation statistics are not available")
+    bank = _bank(flight.params, dataclasses.replace(flight.gains, window=0.15), flight.dt)
+    P, S = cb.pack(bank)
+    d, tl = np.zeros(2 * bank.nu + 1), np.zeros(3 * bank.nu)
+    args = (P, S, flight.t, flight.meas, flight.u, d, tl)
+    _drive(*args, 0)
+    try:
+        a0 = rtsys.get_allocation_stats()
+        _drive(*args, 0)  # the cost of passing the arrays in (one meminfo each)
+        a1 = rtsys.get_allocation_stats()
+        _drive(*args, len(flight.t))  # t_start, the filter, the gate, transitions, events
+        a2 = rtsys.get_allocation_stats()
+    finally:
+        _nrt_python.memsys_disable_stats()
+    assert S[cb.S_EV_N] == 2 and P[cb.P_N_WINDOW] > 128
+    assert (a2.alloc - a1.alloc) == (a1.alloc - a0.alloc)
+    assert (a2.mi_alloc - a1.mi_alloc) == (a1.mi_alloc - a0.mi_alloc)
+
+
+def test_pack_rejects_and_layout_is_consistent(flight):
+    bank = _bank(flight.params, flight.gains, flight.dt)
+    P, S = cb.pack(bank)
+    assert P.shape == (cb.P_N,) and S.shape == (int(P[cb.P_S_LEN]),)
+    assert int(P[cb.P_S_BUF]) == cb.S_EV + cb.EV_REC * cb.EVENT_CAPACITY
+    assert len(S) - int(P[cb.P_S_BUF]) == bank.nu * bank.decision.n_window
+    with pytest.raises(ValueError, match="event_capacity"):
+        cb.pack(bank, event_capacity=-1)
+    with pytest.raises(ValueError, match="rotors"):
+        cb.events_from_state(P, S, type("B", (), {"nu": 4})())

@@ -280,3 +280,14 @@ def test_seed000_rgftsmc_oracle_flight_agrees_to_round_off(repo):
     np.testing.assert_allclose(b.trace["thrust_cmd"], a.trace["thrust_cmd"], atol=1e-9)
     # the faults of S000 begin at 12 s, so the oracle path is exercised
     assert (a.trace["fault_gain"] < 1.0).any()
+
+
+def test_observer_bank_flies_compiled_with_the_same_diagnosis_and_events(repo):
+    # seed 001's flight with the template controller: a rotor-6 gain fault at 2 s
+    a, b = _scenario_both(
+        str(repo / "scenarios/s001_flight.toml"), 'controller.name="template"',
+        "controller.gains={}", "sim.duration_s=2.6",
+    )
+    _assert_identical(a, b)
+    assert a.events and a.events == b.events
+    assert (a.trace["fault_class"][-1] > 0).any()

@@ -161,6 +161,8 @@ class BacksteppingSMC:
 
     name = "backstepping_smc"
     output = "actuators"
+    #: compiled twin for the fast flight path (uav_mj/fastpath.py), tested equal to compute
+    kernel = "controllers.compiled.backstepping"
     Gains = BacksteppingSMCGains
 
     telemetry_names = (

@@ -47,6 +47,8 @@ class PIDGains:
 class CascadedPID:
     name = "pid"
     output = "wrench"
+    #: compiled twin for the fast flight path (uav_mj/fastpath.py), tested equal to compute
+    kernel = "controllers.compiled.pid"
     Gains = PIDGains
     telemetry_names = ("a_des_x", "a_des_y", "a_des_z", "rate_des_p", "rate_des_q", "rate_des_r")
 

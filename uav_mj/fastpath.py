@@ -1196,7 +1196,11 @@ class CompiledFlight:
         sim._step = int(self.ist[I_K])
         sim._j = int(self.ist[I_J])
         sim.faults.failed[:] = self.ffailed != 0.0
-        sim.controller.desired_rpy[:] = self.out[lay.O_RPY:lay.O_RPY + 3]
+        if hasattr(self.ctrl_mod, "unpack"):
+            # the kernel's state back into the Python controller (events, allocator mode, ...)
+            self.ctrl_mod.unpack(sim.controller, self.cS, self.out)
+        else:
+            sim.controller.desired_rpy[:] = self.out[lay.O_RPY:lay.O_RPY + 3]
         if self.ist[I_HAS_DIAG]:
             from uav_mj.types import Diagnosis
 

@@ -35,17 +35,33 @@ NOISE = PIXHAWK_MOCAP_NOISE
 
 
 def bare_mujoco_us(model: mujoco.MjModel, steps: int = 20000) -> float:
-    """µs per ``mj_step`` of ``model`` with constant hover controls and no callback."""
+    """µs per ``mj_step`` of ``model`` with constant hover controls and no callback.
+
+    Open-loop hover thrust drifts: left alone for tens of seconds the vehicle lands and the
+    contacts make every step dearer than in flight. So the steps are taken in blocks of 500
+    (0.5 s at 1 kHz), each from the airborne hover keyframe; only the stepping is timed.
+    """
     d = mujoco.MjData(model)
-    if model.nkey:
-        mujoco.mj_resetDataKeyframe(model, d, 0)
     assert mujoco.get_mjcb_control() is None
+    block = 500
+
+    def start() -> None:
+        if model.nkey:
+            mujoco.mj_resetDataKeyframe(model, d, 0)
+        else:
+            mujoco.mj_resetData(model, d)
+
+    start()
     mujoco.mj_step(model, d, 100)
     best = float("inf")
     for _ in range(3):
-        t = time.perf_counter()
-        mujoco.mj_step(model, d, steps)
-        best = min(best, (time.perf_counter() - t) / steps * 1e6)
+        total = 0.0
+        for _ in range(max(1, steps // block)):
+            start()
+            t = time.perf_counter()
+            mujoco.mj_step(model, d, block)
+            total += time.perf_counter() - t
+        best = min(best, total / (max(1, steps // block) * block) * 1e6)
     return best
 
 

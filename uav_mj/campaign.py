@@ -1221,15 +1221,42 @@ class _Stop:
         )
 
 
-def _worker_init() -> None:
+def _worker_init(warm_tasks: tuple[dict, ...] = ()) -> None:
     # Ctrl-C goes to the whole process group: the driver handles it (stop, record, consolidate)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # import the heavy modules once per worker, before its first flight is timed
     import uav_mj.metrics
     import uav_mj.simulation  # noqa: F401
 
+    _warm_kernels(warm_tasks)
+
+
+def _warm_tasks(tasks: list[dict]) -> tuple[dict, ...]:
+    """One task per distinct controller/observer pair (what the compiled callback depends on)."""
+    seen: dict[tuple, dict] = {}
+    for t in tasks:
+        sc = t["scenario"]
+        ctrl = sc.get("controller", {}).get("name", "pid")
+        obs = sc.get("observer", {})
+        key = (ctrl, bool(obs.get("enabled", False)), obs.get("name", ""))
+        seen.setdefault(key, t)
+    return tuple(seen.values())
+
+
+def _warm_kernels(warm_tasks: tuple[dict, ...]) -> None:
+    """Compile the compiled-path callbacks before the clock starts (≈ 2 s per pair, once)."""
+    from uav_mj.fastpath import warm
+    from uav_mj.simulation import Simulation
+
+    for t in warm_tasks:
+        try:
+            warm(Simulation(scenario_from_dict(t["scenario"], source=t["scenario_path"])))
+        except Exception:  # the flight itself reports its error in its row
+            continue
+
 
 def _warm(_: int) -> int:
+    time.sleep(0.02)  # long enough that an idle worker takes the next one, not this one again
     return os.getpid()
 
 
@@ -1242,6 +1269,7 @@ _POLL_S = 0.2
 
 
 def _run_serial(tasks: list[dict], on_result, on_start, jobs: int, stop: _Stop) -> None:
+    _warm_kernels(_warm_tasks(tasks))
     on_start()
     for t in tasks:
         if stop.requests:
@@ -1265,12 +1293,19 @@ def _run_pool(tasks: list[dict], on_result, on_start, jobs: int, stop: _Stop) ->
     ctx = multiprocessing.get_context("spawn")
     pending = deque(tasks)
     while pending and not stop.requests:
-        ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init)
+        ex = ProcessPoolExecutor(
+            max_workers=jobs, mp_context=ctx, initializer=_worker_init,
+            initargs=(_warm_tasks(list(pending)),),
+        )
         inflight: dict[Future, dict] = {}
         abandon = False
         try:
-            for f in [ex.submit(_warm, i) for i in range(jobs)]:
-                f.result()
+            # the clock starts once every worker is up (and has compiled its kernels)
+            seen: set[int] = set()
+            for _ in range(10_000):
+                seen |= {f.result() for f in [ex.submit(_warm, i) for i in range(jobs)]}
+                if len(seen) >= jobs:
+                    break
             on_start()
             broken = False
             while pending or inflight:

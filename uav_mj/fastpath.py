@@ -1214,6 +1214,17 @@ class CompiledFlight:
             self.events = self.obs_mod.events_from_state(self.oP, self.oS, sim.observer)
 
 
+def warm(sim: Any) -> bool:
+    """Prepare the compiled callback for ``sim``'s kernels in this process (campaign workers
+    call it once per controller/observer pair, so no flight pays the one-off compilation).
+    Returns whether ``sim`` flies the compiled path."""
+    if sim.backend != "compiled":
+        return False
+    if sim._fast is None:
+        sim._fast = CompiledFlight(sim)
+    return True
+
+
 @njit(cache=True)
 def _check_final(s):
     cfg = _i(s, CFG)

@@ -159,6 +159,8 @@ class NFTSMC(CascadeBase):
 
     name = "nftsmc"
     output = "wrench"
+    #: compiled twin for the fast flight path (uav_mj/fastpath.py), tested equal to compute
+    kernel = "controllers.compiled.nftsmc"
     Gains = NFTSMCGains
 
     def __init__(self, ctx: ControllerContext, gains: NFTSMCGains | None = None):

@@ -158,6 +158,8 @@ class RBFSMC(CascadeBase):
 
     name = "rbf_smc"
     output = "wrench"
+    #: compiled twin for the fast flight path (uav_mj/fastpath.py), tested equal to compute
+    kernel = "controllers.compiled.rbf_smc"
     Gains = RBFSMCGains
 
     def __init__(self, ctx: ControllerContext, gains: RBFSMCGains | None = None):

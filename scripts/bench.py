@@ -142,6 +142,32 @@ def component_profile(sc, n: int = 3000) -> dict[str, float]:
     return out
 
 
+def compiled_recorder_share(sc, repeats: int = 3) -> tuple[float, float]:
+    """In-loop cost of the trace recorder on the compiled path: µs per physics step, and its
+    share of the flight, from the same flight flown with the recorder switched off (the
+    kernel's sample capacity set to 0) and on."""
+    from uav_mj import fastpath
+
+    sim = Simulation(with_backend(sc, "compiled"))
+    fastpath.warm(sim)
+
+    def per_step() -> float:
+        best = float("inf")
+        for _ in range(repeats):
+            r = sim.run()
+            best = min(best, r.wall_s / r.physics_steps * 1e6)
+        return best
+
+    full = per_step()
+    n_max = int(sim._fast.cfg[fastpath.C_NMAX])
+    sim._fast.cfg[fastpath.C_NMAX] = 0
+    try:
+        bare = per_step()
+    finally:
+        sim._fast.cfg[fastpath.C_NMAX] = n_max
+    return full - bare, (full - bare) / full
+
+
 def flight_cases(duration: float) -> list[tuple[str, object]]:
     cases = []
     for af in ("pixhawk_quad", "tilted_hex", "wrench_quad"):
@@ -203,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=None, help="flight length, s")
     ap.add_argument(
         "--only",
-        choices=("flights", "render", "campaign", "rotorpy"),
+        choices=("flights", "recording", "render", "campaign", "rotorpy"),
         action="append",
         help="run only these sections (repeatable)",
     )
@@ -217,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
         help="a Python interpreter that has rotorpy installed (default: this one)",
     )
     a = ap.parse_args(argv)
-    sections = set(a.only or ("flights", "render", "campaign"))
+    sections = set(a.only or ("flights", "recording", "render", "campaign"))
     if a.rotorpy:
         sections.add("rotorpy")
     duration = a.duration or (1.0 if a.quick else 5.0)
@@ -250,6 +276,14 @@ def main(argv: list[str] | None = None) -> int:
                     f"| {r['ratio']:.1f}× | {r['rtf']:.0f}× | {r['cold_s']:.2f} |"
                 )
     if a.profile and "flights" in sections:
+        print("\ncompiled path: in-loop cost of the trace recorder")
+        print("| flight | recorder µs / physics step | share of the flight |\n|---|---:|---:|")
+        for label, sc in flight_cases(duration):
+            try:
+                us, share = compiled_recorder_share(sc)
+            except ConfigError:
+                continue
+            print(f"| {label} | {us:.2f} | {100 * share:.1f} % |")
         for label, sc in flight_cases(duration):
             prof = component_profile(sc)
             rates = prof.pop("rates: control / observer (Hz)")
@@ -257,6 +291,31 @@ def main(argv: list[str] | None = None) -> int:
             print("| component | µs per call |\n|---|---:|")
             for k, v in prof.items():
                 print(f"| {k} | {v:.1f} |")
+    if "recording" in sections:
+        import tempfile
+
+        from uav_mj.rerun_log import write_rrd
+        from uav_mj.trace import save_trace
+
+        print("\n| 20 s flight | backend | flight wall s | trace.npz s | flight.rrd s "
+              "| rrd / flight |")
+        print("|---|---|---:|---:|---:|---:|")
+        rec_cases = [
+            ("pixhawk_quad · pid · S002 step + faults", REPO / "scenarios/quad_fault_demo.toml"),
+            ("tilted_hex · bsmc + EKF bank · S001", REPO / "scenarios/s001_flight.toml"),
+        ]
+        with tempfile.TemporaryDirectory() as tmp:
+            for label, path in rec_cases:
+                for backend in ("python", "compiled"):
+                    sc = with_backend(load_scenario(path, duration=20.0), backend)
+                    sim = Simulation(sc)
+                    res = min((sim.run() for _ in range(2)), key=lambda r: r.wall_s)
+                    t0 = time.perf_counter()
+                    save_trace(Path(tmp) / "trace.npz", res.trace)
+                    npz = time.perf_counter() - t0
+                    rrd = min(write_rrd(res, Path(tmp) / "f.rrd")["rrd_s"] for _ in range(3))
+                    print(f"| {label} | {backend} | {res.wall_s:.3f} | {npz:.3f} | {rrd:.3f} "
+                          f"| {100 * rrd / res.wall_s:.0f} % |")
     if "render" in sections:
         try:
             from uav_mj.render import benchmark_fps

@@ -182,3 +182,28 @@ def test_a_vehicle_that_falls_to_the_floor_is_crashed_and_a_hover_is_not():
     assert m["crashed"] and not m["diverged"]
     ok = compute_metrics(Simulation(make_scenario("tilted_hex", sim={"duration_s": 1.0})).run())
     assert not ok["crashed"]
+
+
+def test_trace_file_round_trips_and_compresses_only_what_compresses(tmp_path):
+    from uav_mj.trace import load_trace, save_trace
+
+    rng = np.random.default_rng(0)
+    arrays = {
+        "noisy": rng.standard_normal((20000, 3)),
+        "constant": np.ones((20000, 6)),
+        "classes": np.zeros((20000, 6), dtype=np.int8),
+        "names": np.array(["rotor1", "rotor2"], dtype=str),
+    }
+    p = tmp_path / "trace.npz"
+    save_trace(p, arrays)
+    back = load_trace(p)
+    assert set(back) == set(arrays)
+    for k, v in arrays.items():
+        assert back[k].dtype == v.dtype and np.array_equal(back[k], v), k
+    import zipfile
+
+    with zipfile.ZipFile(p) as zf:
+        info = {i.filename: i for i in zf.infolist()}
+    assert info["noisy.npy"].compress_type == zipfile.ZIP_STORED
+    assert info["constant.npy"].compress_type == zipfile.ZIP_DEFLATED
+    assert info["constant.npy"].compress_size < 0.01 * info["constant.npy"].file_size

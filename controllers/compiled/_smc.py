@@ -34,6 +34,14 @@ r, k3, k4 (the SlidingChannel attributes of the same names), the switching code 
 State block (``S[0:CASCADE_S_N]``): the four filters φ̇_d, θ̇_d, φ̈_d, θ̈_d, each
 ``(prev, y, started)``; ``started`` is 0.0 or 1.0.
 
+NFTSM channel block (``NT_N`` = 16, :class:`~controllers.smc.NonsingularTerminalChannel`, for
+:func:`nt_surface` / :func:`nt_law`): the channel block above at the same offsets (so
+:func:`channel_reaching` reads k, eta, k_pow, r and the switching function unchanged; alpha,
+beta, power, eps, k3, k4 hold the object's attributes, the last four unused by the NFTSM surface)
+followed by ``NT_GAMMA1``, ``NT_GAMMA2``, ``NT_INV_ALPHA``, ``NT_INV_BETA``. An NFTSM cascade
+(:func:`pack_nt_cascade`, ``P[0:NT_CASCADE_N]``) has the constants ``P[0:K_CH]`` above and its six
+channel blocks at ``K_CH + i·NT_N`` (``K_NT_X`` … ``K_NT_PSI``).
+
 The Python-side helpers (:func:`pack_cascade`, :func:`pack_filters`) read everything from the
 constructed Python object (not from its gains), so the kernel runs exactly what ``compute``
 would run, and refuse what has no compiled counterpart or is not finite (:class:`ConfigError`).
@@ -109,6 +117,21 @@ K_CPHI = K_CH + 3 * CH_N
 K_CTH = K_CH + 4 * CH_N
 K_CPSI = K_CH + 5 * CH_N
 CASCADE_N = K_CH + 6 * CH_N
+
+# --- NFTSM channel block: the channel block (same offsets) + the NFTSM surface constants
+NT_GAMMA1 = CH_N
+NT_GAMMA2 = CH_N + 1
+NT_INV_ALPHA = CH_N + 2
+NT_INV_BETA = CH_N + 3
+NT_N = CH_N + 4
+#: NFTSM cascade: constants P[0:K_CH], then six NFTSM channel blocks x, y, z, φ, θ, ψ
+K_NT_X = K_CH
+K_NT_Y = K_CH + NT_N
+K_NT_Z = K_CH + 2 * NT_N
+K_NT_PHI = K_CH + 3 * NT_N
+K_NT_TH = K_CH + 4 * NT_N
+K_NT_PSI = K_CH + 5 * NT_N
+NT_CASCADE_N = K_CH + 6 * NT_N
 
 # --- filter state block
 FD_PREV = 0
@@ -344,6 +367,41 @@ def pymin(a: float, b: float) -> float:
     return b if b < a else a
 
 
+# --------------------------------------------------------------------------- NFTSM channel
+
+
+@njit(cache=True)
+def nt_surface(P: np.ndarray, o: int, e: float, de: float) -> tuple[float, float]:
+    """``(s, dterm)`` of :meth:`NonsingularTerminalChannel.surface` for the NFTSM channel block
+    at ``o`` (``β/γ2`` is divided at every call, as the Python method does)."""
+    ae = abs(e)
+    ade = abs(de)
+    g1 = P[o + NT_GAMMA1]
+    g2 = P[o + NT_GAMMA2]
+    inv_alpha = P[o + NT_INV_ALPHA]
+    pe = ae ** (g1 - 1.0)
+    pde = ade ** (g2 - 1.0)
+    s = e + inv_alpha * pe * e + P[o + NT_INV_BETA] * pde * de
+    dterm = (P[o + CH_BETA] / g2) * signed_pow(de, 2.0 - g2) * (1.0 + g1 * inv_alpha * pe)
+    return s, dterm
+
+
+@njit(cache=True)
+def nt_law(
+    P: np.ndarray, o: int, e: float, de: float, acc_d: float, f: float, b: float, D: float,
+    rho: float, F: float,
+) -> tuple[float, float]:
+    """``(u, s)`` of :meth:`SlidingChannel.law` on the NFTSM surface (the Python class inherits
+    ``law`` and ``reaching`` and overrides ``surface`` only); 0.0 for the defaults of D, rho, F."""
+    s, dterm = nt_surface(P, o, e, de)
+    u = (acc_d - f - dterm - channel_reaching(P, o, s, D)) / b
+    if F != 0.0:
+        u -= F * switch(P[o + CH_SW], P[o + CH_W], s)
+    if rho != 0.0:
+        u /= 1.0 - rho
+    return u, s
+
+
 # --------------------------------------------------------------------------- packing (Python)
 
 
@@ -422,6 +480,67 @@ def pack_filters(ctrl: smc.CascadeBase, S: np.ndarray) -> None:
         S[o + FD_PREV] = d.prev
         S[o + FD_Y] = d.y
         S[o + FD_STARTED] = 1.0 if d.started else 0.0
+
+
+def pack_cascade_constants(ctrl: smc.CascadeBase, P: np.ndarray) -> None:
+    """The :class:`CascadeBase` constants (no channels) into ``P[0:K_CH]``: what
+    :func:`pack_cascade` writes before the channel blocks, for cascades whose channels are not
+    :class:`SlidingChannel` blocks."""
+    mode = DERIV_CODES.get(ctrl.attitude_derivative)
+    if mode is None:
+        raise ConfigError(f"unknown attitude_derivative {ctrl.attitude_derivative!r}",
+                          key="attitude_derivative")
+    for o, name in ((K_MASS, "mass"), (K_G, "g"), (K_IXX, "Ixx"), (K_IYY, "Iyy"),
+                    (K_IZZ, "Izz"), (K_A1, "a1"), (K_A2, "a2"), (K_A3, "a3"),
+                    (K_TAN_TILT, "tan_tilt"), (K_AZ_MIN, "az_min"), (K_FZ_MAX, "fz_max")):
+        put(P, o, getattr(ctrl, name), name)
+    for j in range(3):
+        put(P, K_TAU_LO + j, ctrl.tau_lo[j], "tau_lo")
+        put(P, K_TAU_HI + j, ctrl.tau_hi[j], "tau_hi")
+    put(P, K_DERIV, mode, "attitude_derivative")
+    for j, d in enumerate(_filters(ctrl)):
+        put(P, K_FD + 2 * j, d.a, "deriv_tau")
+        put(P, K_FD + 2 * j + 1, d.b, "deriv_tau")
+
+
+def pack_nt_channel(ch: smc.NonsingularTerminalChannel, P: np.ndarray, o: int,
+                    key: str) -> None:
+    """One :class:`NonsingularTerminalChannel` into the NFTSM channel block at ``o`` (and the
+    same check of the switching function as :func:`pack_channel`)."""
+    if type(ch) is not smc.NonsingularTerminalChannel:
+        raise ConfigError(f"expected a NonsingularTerminalChannel, got {type(ch).__name__}",
+                          key=key)
+    for j, name in enumerate(_CH_NAMES):
+        put(P, o + j, getattr(ch, name), f"{key}.{name}")
+    for j, name in ((NT_GAMMA1, "gamma1"), (NT_GAMMA2, "gamma2"), (NT_INV_ALPHA, "inv_alpha"),
+                    (NT_INV_BETA, "inv_beta")):
+        put(P, o + j, getattr(ch, name), f"{key}.{name}")
+    code, width = switching_code(ch.sw, f"{key}.switching")
+    put(P, o + CH_SW, code, f"{key}.switching")
+    put(P, o + CH_W, width, f"{key}.switching")
+    for s in (-3.0, -0.7, -1e-3, 0.0, 2e-4, 0.05, 0.4, 5.0):
+        if switch(code, width, s) != ch.sw(s):
+            raise ConfigError(f"compiled switching function differs at s = {s}", key=key)
+
+
+def pack_nt_cascade(ctrl: smc.CascadeBase, P: np.ndarray) -> None:
+    """The :class:`CascadeBase` constants and six NFTSM channels into ``P[0:NT_CASCADE_N]``."""
+    pack_cascade_constants(ctrl, P)
+    channels = ctrl.channels  # type: ignore[attr-defined]
+    if len(channels) != 6:
+        raise ConfigError(f"expected 6 channels, got {len(channels)}", key="channels")
+    for i, ch in enumerate(channels):
+        pack_nt_channel(ch, P, K_CH + i * NT_N, f"channel {_AXES[i]}")
+
+
+def unpack_filters(ctrl: smc.CascadeBase, S: np.ndarray) -> None:
+    """``S[0:CASCADE_S_N]`` back into the controller's four filters (the inverse of
+    :func:`pack_filters`)."""
+    for j, d in enumerate(_filters(ctrl)):
+        o = j * FD_N
+        d.prev = float(S[o + FD_PREV])
+        d.y = float(S[o + FD_Y])
+        d.started = bool(S[o + FD_STARTED] != 0.0)
 
 
 def _filters(ctrl: smc.CascadeBase) -> tuple[smc.FilteredDerivative, ...]:

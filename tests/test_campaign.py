@@ -482,7 +482,7 @@ def test_shipped_campaigns_plan():
         "pid",
     }
     assert {f.params["severity"] for f in hexa.flights} == {0.3, 0.6, 1.0}
-    assert len(load_campaign(REPO / "campaigns" / "bench_small.toml").flights) == 16
+    assert len(load_campaign(REPO / "campaigns" / "bench_small.toml").flights) == 64
     # the shipped files either validate fully or name the controller that is not there yet
     for c in ("quad_loss_sweep.toml", "hex_failure_sweep.toml"):
         try:

@@ -207,3 +207,15 @@ def test_trace_file_round_trips_and_compresses_only_what_compresses(tmp_path):
     assert info["noisy.npy"].compress_type == zipfile.ZIP_STORED
     assert info["constant.npy"].compress_type == zipfile.ZIP_DEFLATED
     assert info["constant.npy"].compress_size < 0.01 * info["constant.npy"].file_size
+
+
+def test_cached_scenes_are_independent_copies():
+    # the scene cache must never let one flight's fault layer leak into the next flight
+    sc = make_scenario("pixhawk_quad", sim={"duration_s": 0.3},
+                       faults=[{"actuator": "rotor1", "type": "failure", "t0": 0.0}])
+    faulty = Simulation(sc)
+    faulty.run()
+    assert faulty.model.actuator_gainprm[0, 0] == 0.0
+    fresh = Simulation(make_scenario("pixhawk_quad", sim={"duration_s": 0.3}))
+    assert fresh.model.actuator_gainprm[0, 0] == faulty.faults.nominal_gainprm[0, 0] != 0.0
+    assert fresh.model_xml == faulty.model_xml

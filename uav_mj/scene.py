@@ -15,6 +15,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # dm_control probes GL on import; we never need a window
 
+import copy
 import math
 from dataclasses import dataclass, field
 
@@ -48,7 +49,45 @@ def build_scene(
     timestep: float | None = None,
     integrator: str | None = None,
 ) -> tuple[mujoco.MjModel, str]:
-    """Compile the flight scene; returns the model and its MJCF text (for the run folder)."""
+    """Compile the flight scene; returns the model and its MJCF text (for the run folder).
+
+    Building the scene through ``dm_control.mjcf`` costs ≈ 60 ms, more than a 10 s compiled
+    flight; a campaign builds the same few scenes hundreds of times. So each process keeps the
+    last compiled scenes (keyed by everything that goes into them, the airframe file's
+    modification time included) and hands out a copy (``mj_copyModel``): the fault layer writes
+    the copy's actuator parameters, never the cached model's.
+    """
+    path = airframe_xml(airframe)
+    pts = None
+    if reference_points is not None and arena.reference_markers > 0:
+        pts = np.asarray(reference_points, dtype=float).tobytes()
+    key = (
+        str(path), path.stat().st_mtime_ns, arena, pts, tuple(float(v) for v in wind_w),
+        timestep, integrator,
+    )
+    hit = _SCENES.get(key)
+    if hit is None:
+        hit = _build_scene(airframe, arena, reference_points, wind_w, timestep, integrator)
+        _SCENES[key] = hit
+        while len(_SCENES) > _SCENES_MAX:
+            _SCENES.pop(next(iter(_SCENES)))
+    model, xml = hit
+    return copy.copy(model), xml
+
+
+#: Compiled scenes of this process (oldest first), see :func:`build_scene`.
+_SCENES: dict[tuple, tuple[mujoco.MjModel, str]] = {}
+_SCENES_MAX = 16
+
+
+def _build_scene(
+    airframe: str,
+    arena: ArenaSpec,
+    reference_points: np.ndarray | None,
+    wind_w: tuple[float, float, float],
+    timestep: float | None,
+    integrator: str | None,
+) -> tuple[mujoco.MjModel, str]:
     root = mjcf.from_path(str(airframe_xml(airframe)))
     if timestep is not None:
         root.option.timestep = timestep

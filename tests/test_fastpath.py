@@ -220,7 +220,11 @@ def test_non_finite_command_is_a_divergence_on_the_compiled_path(monkeypatch):
     assert mujoco.get_mjcb_control() is None
 
 
-def test_backend_choice_and_its_errors():
+def test_backend_choice_and_its_errors(monkeypatch):
+    from controllers.nftsmc import NFTSMC
+
+    # every shipped controller has a twin: take NFTSMC's away, as for a researcher's new law
+    monkeypatch.setattr(NFTSMC, "kernel", None)
     # a controller without a kernel flies the Python path under "auto" ...
     sim = Simulation(make_scenario("pixhawk_quad", controller={"name": "nftsmc"}))
     assert sim.backend == "python"

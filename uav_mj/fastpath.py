@@ -95,8 +95,8 @@ S_BIAS12, S_STD_ATT, S_BIAS_ATT, S_EVERY12, S_IDX12, S_QADR = 0, 12, 15, 18, 30,
 SENP_N = 43
 # REFP layout
 (RP_POS, RP_YAW, RP_START, RP_START_YAW, RP_T0, RP_CENTER, RP_RADIUS, RP_OMEGA, RP_CLIMB,
- RP_SEG) = 0, 3, 4, 7, 8, 9, 12, 13, 14, 15
-REFP_N = 16
+ RP_SEG, RP_TWO) = 0, 3, 4, 7, 8, 9, 12, 13, 14, 15, 16
+REFP_N = 17
 
 NOISE_BLOCK = 2048  # = SensorSuite.BLOCK
 GUST_BLOCK = 4096  # = Environment's gust block
@@ -412,7 +412,9 @@ def _reference(s, cfg, t):
             return
         x = (t - k * T) / T
         h = x * x * x * (10 - 15 * x + 6 * x * x)
-        hd = 30 * x * x * (1 - x) ** 2 / T
+        # the exponent read at run time: a literal ``** 2`` becomes x·x in numba, while
+        # CPython calls pow(), which differs from x·x in the last bit for ~0.1 % of inputs
+        hd = 30 * x * x * (1 - x) ** p[RP_TWO] / T
         hdd = 60 * x * (1 - x) * (1 - 2 * x) / (T * T)
         for c in range(4):
             a = pts[4 * k + c]
@@ -921,6 +923,7 @@ class CompiledFlight:
         refp[RP_CENTER:RP_CENTER + 3] = rs.center_w
         refp[RP_RADIUS], refp[RP_OMEGA], refp[RP_CLIMB] = rs.radius, rs.omega, rs.climb_rate
         refp[RP_SEG] = rs.segment_s
+        refp[RP_TWO] = 2.0
         self.refp = refp
         self.refpts = (np.ascontiguousarray(sim.reference._pts, dtype=float).ravel()
                        if rs.kind == "waypoints" else _f64(4))

@@ -295,3 +295,15 @@ def test_observer_bank_flies_compiled_with_the_same_diagnosis_and_events(repo):
     _assert_identical(a, b)
     assert a.events and a.events == b.events
     assert (a.trace["fault_class"][-1] > 0).any()
+
+
+def test_a_kernel_that_does_not_import_is_reported(monkeypatch):
+    from controllers.template import TemplateController
+
+    monkeypatch.setattr(TemplateController, "kernel", "controllers.compiled.no_such_kernel")
+    with pytest.warns(RuntimeWarning, match="no_such_kernel.*cannot be imported"):
+        sim = Simulation(make_scenario("pixhawk_quad", controller=TEMPLATE))
+    assert sim.backend == "python"
+    with pytest.raises(ConfigError, match=r"sim\.backend.*no_such_kernel"):
+        Simulation(make_scenario("pixhawk_quad", controller=TEMPLATE,
+                                 sim={"backend": "compiled"}))

@@ -825,12 +825,29 @@ def _kernel_module(obj: Any) -> Any | None:
     return importlib.import_module(path)
 
 
+class KernelImportError(ImportError):
+    """A class names a kernel module that cannot be imported."""
+
+
+def _importable_kernel(obj: Any, what: str) -> Any | None:
+    try:
+        return _kernel_module(obj)
+    except Exception as exc:  # the kernel's own bug: reported, never half-used
+        raise KernelImportError(
+            f"{what} {obj.name!r} names the kernel {type(obj).kernel!r}, which cannot be "
+            f"imported: {type(exc).__name__}: {exc}"
+        ) from exc
+
+
 def unavailable_reason(sim: Any) -> str | None:
-    """Why ``sim`` cannot fly the compiled path (None: it can)."""
+    """Why ``sim`` cannot fly the compiled path (None: it can).
+
+    Raises :class:`KernelImportError` when a class names a kernel that does not import.
+    """
     c = sim.controller
-    if _kernel_module(c) is None:
+    if _importable_kernel(c, "controller") is None:
         return f"controller {c.name!r} has no compiled kernel (class attribute 'kernel')"
-    if sim.observer is not None and _kernel_module(sim.observer) is None:
+    if sim.observer is not None and _importable_kernel(sim.observer, "observer") is None:
         return f"observer {sim.observer.name!r} has no compiled kernel"
     if sim.params.nu > lay.NU_MAX:
         return f"{sim.params.nu} actuators; the compiled path handles up to {lay.NU_MAX}"

@@ -47,6 +47,7 @@ def compute_metrics(res: FlightResult) -> dict[str, Any]:
         "seed": sc.sim.seed,
         "duration_s": dur,
         "physics_steps": res.physics_steps,
+        "backend": res.backend,
         "wall_s": res.wall_s,
         "real_time_factor": dur / res.wall_s if res.wall_s > 0 else float("nan"),
         "rmse_pos_m": _rmse(err),

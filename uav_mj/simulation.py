@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -65,8 +66,13 @@ class FlightResult:
     scenario: Scenario
     trace: dict[str, np.ndarray]
     params: NominalParams
+    #: Wall time of the stepping loop (with the renderer's work when a video is recorded); on
+    #: the compiled path without the one-off preparation of its kernels (``scripts/bench.py``
+    #: reports that separately as the first flight from scratch).
     wall_s: float
     physics_steps: int
+    #: "python" or "compiled": the control callback that flew
+    backend: str = "python"
     diverged: bool = False
     divergence: str | None = None
     events: list[tuple[float, str]] = field(default_factory=list)
@@ -235,7 +241,14 @@ class Simulation:
         self._j = 0
         from uav_mj import fastpath
 
-        why_not = fastpath.unavailable_reason(self)
+        try:
+            why_not = fastpath.unavailable_reason(self)
+        except fastpath.KernelImportError as exc:
+            if sc.sim.backend == "compiled":
+                raise ConfigError(str(exc), source=src, key="sim.backend") from exc
+            # "auto": fly, in Python, and say why the compiled path was not taken
+            warnings.warn(f"{exc}; flying the Python callback", RuntimeWarning, stacklevel=2)
+            why_not = str(exc)
         if sc.sim.backend == "compiled" and why_not is not None:
             raise ConfigError(
                 f"sim.backend = 'compiled' is not possible: {why_not}", source=src,
@@ -441,6 +454,7 @@ class Simulation:
         self, wall: float, steps: int, diverged: bool, reason: str | None, events: list
     ) -> FlightResult:
         return FlightResult(
+            backend=self.backend,
             scenario=self.sc,
             trace=self.trace.finalize(),
             params=self.params,
@@ -468,8 +482,11 @@ class Simulation:
             self._fast = CompiledFlight(self)
         fast = self._fast
         fast.reset()
-        # the trace's wall time starts after the one-off kernel preparation above
+        # the trace's wall time (and the progress bar's clock) start after the one-off kernel
+        # preparation above
         t_wall = time.perf_counter()
+        if bar is not None:
+            bar.reset(total=bar.total)
         div = self.ctrl_div
         every = sample_every if (on_sample is not None and sample_every) else 0
         if bar is not None:

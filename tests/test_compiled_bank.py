@@ -352,3 +352,184 @@ def test_pack_rejects_and_layout_is_consistent(flight):
         cb.pack(bank, event_capacity=-1)
     with pytest.raises(ValueError, match="rotors"):
         cb.events_from_state(P, S, type("B", (), {"nu": 4})())
+
+
+# ------------------------------------------------------------------------------------------------
+# unpack: the kernel state back into the Python bank (what CompiledFlight.sync does)
+# ------------------------------------------------------------------------------------------------
+
+#: steps continued after unpacking (fewer where the flight ends sooner)
+K_MORE = 200
+#: the bank's per-step work buffers (written before they are read, so not state; the kernel has
+#: its own), its constants, and ``decision.prob`` (only ``probabilities()`` writes it)
+_NOT_STATE = {"_Phi", "_Ah", "_Z", "_zbuf", "_drag", "_obs", "prob",
+              "params", "model", "_kconst", "decision", "lag"}
+
+
+def _assert_same_bank(a: EKFBank, b: EKFBank) -> None:
+    """Every attribute of the banks, their decisions and lags equal, types and dtypes included.
+
+    Generic over ``vars()``, so state added to the bank later is compared too.
+    """
+    for name, oa, ob in (("bank", a, b), ("decision", a.decision, b.decision),
+                         ("lag", a.lag, b.lag)):
+        va, vb = vars(oa), vars(ob)
+        assert va.keys() == vb.keys(), name
+        for key, x in va.items():
+            if key in _NOT_STATE:
+                continue
+            y = vb[key]
+            what = f"{name}.{key}"
+            if isinstance(x, np.ndarray):
+                assert isinstance(y, np.ndarray) and x.dtype == y.dtype, what
+                assert x.shape == y.shape and np.array_equal(x, y, equal_nan=True), what
+            else:
+                assert type(x) is type(y) and x == y, what
+
+
+def _kernel_steps(inp: Inputs, P: np.ndarray, S: np.ndarray, k0: int, k1: int,
+                  diag_out: np.ndarray, tel_out: np.ndarray) -> None:
+    for k in range(k0, k1):
+        cb.step(P, S, float(inp.t[k]), inp.meas[k], inp.u[k], diag_out, tel_out)
+
+
+@pytest.fixture(scope="module")
+def checkpoints(flight) -> dict[str, int]:
+    """Steps after which to unpack, chosen where the state is in each of its phases."""
+    bank = _bank(flight.params, dataclasses.replace(flight.gains, backend="numba"), flight.dt)
+    P, S = cb.pack(bank)
+    d, tl = np.zeros(2 * bank.nu + 1), np.zeros(3 * bank.nu)
+    first: dict[str, int] = {}
+    for k in range(len(flight.t)):
+        _kernel_steps(flight, P, S, k, k + 1, d, tl)
+        for name, now in (("started", S[cb.S_STARTED] != 0), ("pending", S[cb.S_N_PENDING] > 0),
+                          ("first_event", S[cb.S_EV_N] > 0)):
+            if now and name not in first:
+                first[name] = k + 1
+    assert first.keys() == {"started", "pending", "first_event"}
+    assert first["started"] < first["pending"] < first["first_event"]
+    return {"reset": 0, "before_t_start": 3, **first, "late": len(flight.t) - K_MORE}
+
+
+@pytest.mark.parametrize("into", ["fresh", "flown", "numpy"])
+@pytest.mark.parametrize("at", ["reset", "before_t_start", "started", "pending", "first_event",
+                                "late"])
+def test_unpack_then_continue_in_python(flight, checkpoints, at, into):
+    """(a) After N kernel steps, ``unpack`` makes the Python bank read as the kernel's state
+    (``state_of`` gives ``S`` back, events, diagnosis, telemetry) and as a Python bank that made
+    the N steps itself (every attribute). (b) ``bank.step`` then continues exactly as the kernel.
+
+    ``into``: a freshly built bank; one that flew the whole flight first (everything must be
+    overwritten, also back to the reset state); a numpy-backend bank (continues to 1e-9).
+    """
+    n = checkpoints[at]
+    gains = dataclasses.replace(flight.gains, backend="numba")
+    ref = _bank(flight.params, gains, flight.dt)  # the Python bank that makes the N steps itself
+    P, S = cb.pack(ref)
+    nu = ref.nu
+    d, tl = np.zeros(2 * nu + 1), np.zeros(3 * nu)
+    _kernel_steps(flight, P, S, 0, n, d, tl)
+    for k in range(n):
+        ref.step(float(flight.t[k]), _measurement(flight.meas[k]), flight.u[k])
+    if into == "numpy":
+        bank = _bank(flight.params, dataclasses.replace(gains, backend="numpy"), flight.dt)
+    else:
+        bank = _bank(flight.params, gains, flight.dt)
+    if into == "flown":
+        for k in range(len(flight.t)):
+            bank.step(float(flight.t[k]), _measurement(flight.meas[k]), flight.u[k])
+        assert len(bank.events) == 2
+    events_list = bank.events
+    cb.unpack(bank, P, S)
+    assert bank.events is events_list  # updated in place, as a flight appends to it
+
+    # (a) the kernel's state, exactly
+    assert np.array_equal(_state_regions(P, cb.state_of(bank, P)), _state_regions(P, S))
+    n_ev = int(S[cb.S_EV_N])
+    rec = S[cb.S_EV:cb.S_EV + cb.EV_REC * n_ev].reshape(n_ev, cb.EV_REC)
+    rec_back = cb.state_of(bank, P)[cb.S_EV:cb.S_EV + cb.EV_REC * n_ev].reshape(n_ev, cb.EV_REC)
+    assert np.array_equal(rec[:, :4], rec_back[:, :4])  # β̂ only to the two decimals printed
+    assert bank.events == cb.events_from_state(P, S) == ref.events
+    dg = bank._diagnosis()
+    if n > 0:  # diag_out/tel_out are written by the steps
+        assert np.array_equal(bank.est_gain, d[:nu]) and dg.isolated == d[2 * nu]
+        assert np.array_equal(bank.fault_class, d[nu:2 * nu])
+        assert np.array_equal(bank.telemetry, tl)
+    assert np.array_equal(bank.est_gain, ref.est_gain)
+    assert np.array_equal(bank.telemetry, ref.telemetry)
+    if into != "numpy":
+        _assert_same_bank(bank, ref)
+    if at == "pending":
+        assert bank.decision._n_pending > 0 and (bank.decision._since > 0).any()
+    if at == "first_event":
+        assert len(bank.events) == 1 and (bank.P[:, 6, 6] == gains.p0_gain).sum() == nu - 1
+    if at == "late":
+        assert len(bank.events) == 2 and np.isposinf(bank._excited_since).any()
+        assert bank.decision._n_faulty == 2
+
+    # (b) continuing: the Python step and the kernel step agree at every step
+    tol = TOL_NUMPY if into == "numpy" else 0.0
+    n_end = min(n + K_MORE, len(flight.t))
+    for k in range(n, n_end):
+        t, row = float(flight.t[k]), flight.meas[k]
+        dg = bank.step(t, _measurement(row), flight.u[k])
+        cb.step(P, S, t, row, flight.u[k], d, tl)
+        if into == "numpy":
+            _diff(bank.x, S[cb.S_X:cb.S_X + 7 * nu].reshape(nu, 7), tol, "x numpy", k)
+            _diff(bank.P, S[cb.S_COV:cb.S_COV + 49 * nu].reshape(nu, 7, 7), tol, "P numpy", k)
+        else:
+            _diff(_state_regions(P, cb.state_of(bank, P)), _state_regions(P, S), tol, "state", k)
+        _diff(bank.telemetry, tl, tol, "telemetry", k)
+        _diff(dg.est_gain, d[:nu], tol, "est_gain", k)
+        assert np.array_equal(dg.fault_class, d[nu:2 * nu]) and dg.isolated == d[2 * nu], k
+        assert bank.events == cb.events_from_state(P, S), k
+    if n_end == len(flight.t):
+        assert bank.events == flight.events
+
+
+def test_unpack_rejects_another_layout(flight):
+    bank = _bank(flight.params, flight.gains, flight.dt)
+    P, S = cb.pack(bank)
+    other = _bank(flight.params, dataclasses.replace(flight.gains, window=0.08), flight.dt)
+    with pytest.raises(ValueError, match="window"):
+        cb.unpack(other, P, S)
+    with pytest.raises(ValueError, match="entries"):
+        cb.unpack(bank, P, S[:-1])
+    P4 = P.copy()
+    P4[cb.P_NU] = 4
+    with pytest.raises(ValueError, match="rotors"):
+        cb.unpack(bank, P4, S)
+    assert np.array_equal(cb.state_of(bank, P), S)  # a rejected unpack leaves the bank as it was
+
+
+def test_a_compiled_flight_leaves_sim_observer_as_a_python_flight_does():
+    """``CompiledFlight.sync`` unpacks the bank: after (and during) a compiled flight,
+    ``sim.observer`` is the Python flight's, bit for bit (seed 001's flight, template
+    controller, a rotor-6 gain fault at 2 s: the trace itself is identical, test_fastpath)."""
+    sims, results, samples = {}, {}, {}
+    for backend in ("python", "compiled"):
+        sim = Simulation(load_scenario(FLIGHT, [
+            "sim.duration_s=2.6", 'controller.name="template"', "controller.gains={}",
+            f'sim.backend="{backend}"']))
+        assert sim.backend == backend
+        P = cb.pack(sim.observer)[0]
+        seen = []
+
+        def hook(s: Simulation, step: int, P: np.ndarray = P, seen: list = seen) -> None:
+            seen.append((step, _state_regions(P, cb.state_of(s.observer, P)),
+                         list(s.observer.events)))
+
+        results[backend] = sim.run(on_sample=hook, sample_every=500)
+        sims[backend], samples[backend] = sim, seen
+    a, b = sims["python"].observer, sims["compiled"].observer
+    assert results["python"].events and results["compiled"].events == results["python"].events
+    assert a.events == b.events == results["python"].events
+    assert np.array_equal(a.est_gain, b.est_gain) and (b.fault_class > 0).any()
+    assert np.array_equal(a.fault_class, b.fault_class)
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.P, b.P)
+    _assert_same_bank(a, b)
+    # mid-flight too: sync() unpacks before the video hook looks
+    sa, sb = samples["python"], samples["compiled"]
+    assert [s[0] for s in sa] == [s[0] for s in sb] and len(sa) > 3
+    for (step, xa, ea), (_, xb, eb) in zip(sa, sb, strict=True):
+        assert np.array_equal(xa, xb) and ea == eb, step

@@ -896,6 +896,10 @@ class CompiledFlight:
             _CALLBACKS[key] = (cb, ctypes.cast(
                 cb.address, ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)))
         self.cfunc, self.fnptr = _CALLBACKS[key]
+        # the two kernels Python calls itself, loaded now so no flight's wall time includes it
+        sig = "(Array(int64, 1, 'C'),)"
+        final_sample.compile(sig)
+        _check_final.compile(sig)
 
         # --- faults
         fl = sim.faults
@@ -1232,6 +1236,10 @@ class CompiledFlight:
             )
         if self.obs_mod is not None and hasattr(self.obs_mod, "events_from_state"):
             self.events = self.obs_mod.events_from_state(self.oP, self.oS, sim.observer)
+        if self.obs_mod is not None and hasattr(self.obs_mod, "unpack"):
+            # the kernel's state back into the Python bank (filters, decision, events), so that
+            # sim.observer reads as after a Python flight and a Python step can continue it
+            self.obs_mod.unpack(sim.observer, self.oP, self.oS)
 
 
 def warm(sim: Any) -> bool:

@@ -13,8 +13,8 @@ raises), which runs, in order:
 That is the *Python* callback. ``sim.backend`` (default ``"auto"``) flies the same steps as
 machine code when the controller and observer have compiled twins (:mod:`uav_mj.fastpath`);
 the trace is the same (``tests/test_fastpath.py``), ≈ 10× sooner. After a compiled flight the
-Python objects are brought up to date (trace, fault truth, diagnosis, controller state through
-its kernel's ``unpack``); the observer object itself is not (its events are in the result).
+Python objects are brought up to date (trace, fault truth, diagnosis, and the controller's and
+observer's state through their kernels' ``unpack``), so ``sim`` reads as after a Python flight.
 
 Rates are integer multiples of the physics step; anything else is a :class:`ConfigError`.
 A NaN state or command, or a MuJoCo instability warning, raises :class:`DivergenceError`; the

@@ -106,9 +106,12 @@ S (``int(P[P_S_LEN])`` floats)
     ====================  ======  ============================================================
 
 :func:`state_of` writes a Python bank's current state in this layout (the tests compare it
-with ``S`` after every step). numba caching: ``cache=True`` does not notice edits to the
-kernels called from here (``_kernel._pairwise_block``, ``drag_specific_force_into``,
-``observable_into``); after editing those, delete this package's ``__pycache__/*.nbi, *.nbc``.
+with ``S`` after every step); :func:`unpack` is its inverse, writing ``S`` back into the Python
+bank after a compiled flight (``uav_mj/fastpath.py``, ``CompiledFlight.sync``).
+
+numba caching: ``cache=True`` does not notice edits to the kernels called from here
+(``_kernel._pairwise_block``, ``drag_specific_force_into``, ``observable_into``); after editing
+those, delete this package's ``__pycache__/*.nbi, *.nbc``.
 """
 
 from __future__ import annotations
@@ -144,6 +147,7 @@ __all__ = [
     "reset_state",
     "state_of",
     "step",
+    "unpack",
 ]
 
 # --- P: parameters ------------------------------------------------------------------------------
@@ -390,6 +394,64 @@ def state_of(bank: EKFBank, P: np.ndarray) -> np.ndarray:
     S[S_EV_N] = min(len(bank.events), cap)
     S[S_EV_LOST] = max(len(bank.events) - cap, 0)
     return S
+
+
+def unpack(bank: EKFBank, P: np.ndarray, S: np.ndarray) -> None:
+    """Write the kernel state ``S`` into the Python ``bank`` (the inverse of :func:`state_of`).
+
+    ``P`` must be ``pack(bank)``'s (same bank configuration). Afterwards ``bank`` and its
+    ``FaultDecision`` read as if the Python bank had made the kernel's steps: filter states and
+    covariances, innovation statistics, motor lag, observability timers, window buffer, classes,
+    pending classes and their timers, bands, ``base``, ``isolated`` and ``events`` (rebuilt with
+    :func:`events_from_state`, which warns about records lost to a full buffer: those cannot be
+    restored). ``bank.step`` then continues exactly as the kernel would (bit for bit with the
+    numba backend). What ``state_of`` does not read is not state and is left alone: the Φ̄
+    buffer and the other per-step work arrays, ``decision.prob``.
+
+    Arrays are overwritten in place: their dtypes (int classes, bool flags) and identities are
+    kept, which the numba backend's in-place kernels and any reader holding them rely on.
+    """
+    nu = int(P[P_NU])
+    dec = bank.decision
+    if int(bank.nu) != nu:
+        raise ValueError(f"P is for {nu} rotors, the bank has {bank.nu}")
+    if int(dec.n_window) != int(P[P_N_WINDOW]):
+        raise ValueError(f"P has a {int(P[P_N_WINDOW])}-sample window, the bank "
+                         f"{dec.n_window}: not this bank's pack()")
+    if len(S) != int(P[P_S_LEN]):
+        raise ValueError(f"S has {len(S)} entries, P's layout {int(P[P_S_LEN])}")
+    # the events first: events_from_state may warn or raise, and the bank is then untouched
+    events = events_from_state(P, S, bank)
+    bank._started = bool(S[S_STARTED] != 0.0)
+    bank.lag.initialised = bool(S[S_LAG_INIT] != 0.0)
+    bank._n_steps = int(S[S_N_STEPS])
+    dec._k = int(S[S_K])
+    dec._wsum = float(S[S_WSUM])
+    dec.isolated = int(S[S_ISOLATED])
+    dec._n_pending = int(S[S_N_PENDING])
+    dec._n_faulty = int(S[S_N_FAULTY])
+    _into(bank.lag.T, S[S_LAG_T:S_LAG_T + nu])
+    _into(bank.x, S[S_X:S_X + 7 * nu])
+    _into(bank.P, S[S_COV:S_COV + 49 * nu])
+    _into(bank.nis, S[S_NIS:S_NIS + nu])
+    _into(bank._nis_logdet, S[S_NIS_LOGDET:S_NIS_LOGDET + nu])
+    _into(bank._excited_since, S[S_EXCITED:S_EXCITED + nu])
+    for off, arr in ((S_TRUSTED, dec.trusted), (S_CLASS, dec.fault_class),
+                     (S_CONSISTENT, dec.consistent), (S_DEV, dec._dev), (S_BASE, dec.base),
+                     (S_SUM, dec._sum), (S_PENDING, dec._pending), (S_SINCE, dec._since),
+                     (S_FAULTY, dec._faulty), (S_LO, dec._lo), (S_HI, dec._hi)):
+        _into(arr, S[off:off + nu])
+    ob = int(P[P_S_BUF])
+    _into(dec._buf, S[ob:ob + nu * dec.n_window])
+    # in place: a flown bank's list is the one its reset() made
+    bank.events[:] = events
+
+
+def _into(dst: np.ndarray, src: np.ndarray) -> None:
+    """Copy the flat ``src`` into ``dst`` in place, converted to ``dst``'s dtype."""
+    if dst.size != src.size:
+        raise ValueError(f"size mismatch: {dst.shape} in the bank, {src.size} in S")
+    np.copyto(dst, src.reshape(dst.shape), casting="unsafe")
 
 
 def events_from_state(P: np.ndarray, S: np.ndarray,

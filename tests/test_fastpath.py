@@ -307,3 +307,12 @@ def test_a_kernel_that_does_not_import_is_reported(monkeypatch):
     with pytest.raises(ConfigError, match=r"sim\.backend.*no_such_kernel"):
         Simulation(make_scenario("pixhawk_quad", controller=TEMPLATE,
                                  sim={"backend": "compiled"}))
+
+
+def test_chunks_always_land_on_the_hook_interval():
+    from uav_mj.fastpath import _chunk
+
+    for every, limit in ((33, 2000), (2500, 2000), (7919, 2000), (1, 5), (4096, 4094)):
+        c = _chunk(every, limit)
+        assert 1 <= c <= max(limit, 1) and every % c == 0
+    assert _chunk(33, 2000) == 33 and _chunk(2500, 2000) == 1250

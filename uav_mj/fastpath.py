@@ -1157,14 +1157,15 @@ class CompiledFlight:
     def run(self, n: int, on_chunk: Callable[[int], None] | None, every: int) -> tuple[int, Any]:
         """Step ``n`` physics steps through the compiled callback.
 
-        ``on_chunk(steps)`` is called every ``every`` steps (a multiple of the control period).
+        ``on_chunk(steps)`` is called every ``every`` steps (the video's frame interval, the
+        progress bar's update); without it MuJoCo takes ``chunk_limit`` steps per call.
         Returns (steps done, divergence (reason, t) or None).
         """
         sim = self.sim
         m, d = sim.model, sim.data
         _SLOT[:] = self._slot
         div = min(sim.ctrl_div, sim.obs_div or sim.ctrl_div)
-        chunk = max(1, min(every, self.chunk_limit))
+        chunk = _chunk(every, self.chunk_limit)
         steps = 0
         previous = mujoco.get_mjcb_control()
         if previous is not None:
@@ -1186,19 +1187,14 @@ class CompiledFlight:
             if flag is not None:
                 return steps, flag
             self._refill(2, 1)
-            final_sample(self._slot_view())
+            final_sample(_SLOT)
         finally:
             mujoco.set_mjcb_control(None)
             self.sync()
         return steps, None
 
-    def _slot_view(self) -> np.ndarray:
-        return _SLOT
-
     def _final_check(self) -> tuple[str, float] | None:
-        s = _SLOT
-        ok = _check_final(s)
-        return None if ok else self._divergence()
+        return None if _check_final(_SLOT) else self._divergence()
 
     def _divergence(self) -> tuple[str, float]:
         code = int(self.ist[I_FLAG])
@@ -1240,6 +1236,18 @@ class CompiledFlight:
             # the kernel's state back into the Python bank (filters, decision, events), so that
             # sim.observer reads as after a Python flight and a Python step can continue it
             self.obs_mod.unpack(sim.observer, self.oP, self.oS)
+
+
+def _chunk(every: int, limit: int) -> int:
+    """Steps per ``mj_step`` call: ``every`` itself, or its largest divisor within ``limit``
+    (the hook must see every multiple of ``every``)."""
+    every = max(1, every)
+    if every <= limit:
+        return every
+    k = -(-every // limit)
+    while every % k:
+        k += 1
+    return every // k
 
 
 def warm(sim: Any) -> bool:

@@ -123,12 +123,23 @@ def _cmd_fly(a: argparse.Namespace) -> int:
 
 
 def _cmd_list() -> int:
-    from controllers.registry import OBSERVERS, available_controllers
+    from controllers.registry import (
+        OBSERVERS,
+        available_controllers,
+        controller_class,
+        observer_class,
+    )
     from uav_mj.paths import AIRFRAMES, SCENARIOS_DIR
 
+    def twin(cls: type) -> str:
+        # "*": the class names a compiled twin, so sim.backend = "auto" flies it compiled
+        return "*" if getattr(cls, "kernel", None) else ""
+
     print("airframes:   " + ", ".join(AIRFRAMES))
-    print("controllers: " + ", ".join(available_controllers()))
-    print("observers:   " + ", ".join(sorted(OBSERVERS)))
+    names = available_controllers()
+    print("controllers: " + ", ".join(n + twin(controller_class(n)) for n in names))
+    print("observers:   " + ", ".join(n + twin(observer_class(n)) for n in sorted(OBSERVERS)))
+    print("             (* has a compiled twin: flies the compiled callback, docs/performance.md)")
     scen = sorted(p.name for p in SCENARIOS_DIR.glob("*.toml"))
     print("scenarios:   " + (", ".join(scen) if scen else "(none)") + f"  (in {SCENARIOS_DIR})")
     return 0

@@ -29,7 +29,7 @@ Deliberate differences (round-off only; the tests bound them by 1e-12):
   numpy's from its own: last-bit differences. ``pack`` copies the Python allocator's matrices,
   so a packed kernel starts from numpy's bits and only rebuilds after a change differ;
 * ``x ** 2`` is evaluated as ``x * x`` (CPython calls libm ``pow``, off by one ulp in ≈ 0.1 %
-  of cases). ``math.hypot`` is CPython 3.11's algorithm (:func:`_py_hypot`), not libm's.
+  of cases). ``math.hypot`` is CPython 3.11's algorithm (:func:`py_hypot`), not libm's.
 * ``float(x)``/``.tolist()`` conversions and input validation (shapes, ``ConfigError``) have no
   counterpart: ``aux`` holds the first ``nu`` values of each per-actuator field.
 
@@ -135,6 +135,7 @@ import numpy as np
 from numba import njit
 
 from controllers.backstepping import BacksteppingSMC
+from controllers.compiled._pymath import pmax, pmin, py_hypot
 from controllers.compiled.layout import (
     A_CLASS,
     A_DIAG,
@@ -247,21 +248,9 @@ EV_REMOVED = 0
 EV_SWITCHED_OFF = 1
 
 _EPS = float(np.finfo(float).eps)
-_T27 = 134217729.0  # Dekker's splitting constant 2**27 + 1 (CPython's T27)
 
 
 # --- Python-semantics scalar helpers ---------------------------------------------------------
-
-
-@njit(cache=True)
-def _pmin(a, b):
-    # Python's min(a, b): b only if b < a (NaN handling differs from IEEE fmin)
-    return b if b < a else a
-
-
-@njit(cache=True)
-def _pmax(a, b):
-    return b if b > a else a
 
 
 @njit(cache=True)
@@ -293,71 +282,6 @@ def _sign(x):
     if x == 0.0:
         return 0.0
     return x
-
-
-@njit(cache=True)
-def _py_hypot(a, b):
-    """CPython 3.11's ``math.hypot(a, b)`` (``vector_norm``), bit for bit."""
-    x0 = abs(a)
-    x1 = abs(b)
-    mx = 0.0
-    if x0 > mx:
-        mx = x0
-    if x1 > mx:
-        mx = x1
-    if math.isinf(mx):
-        return mx
-    if math.isnan(x0) or math.isnan(x1):
-        return math.nan
-    if mx == 0.0:
-        return mx
-    max_e = math.frexp(mx)[1]
-    csum = 1.0
-    frac1 = 0.0
-    frac2 = 0.0
-    frac3 = 0.0
-    if max_e < -1023:
-        for k in range(2):
-            x = (x0 if k == 0 else x1) / mx
-            x = x * x
-            oldcsum = csum
-            csum += x
-            frac1 += (oldcsum - csum) + x
-        return mx * math.sqrt(csum - 1.0 + frac1)
-    scale = math.ldexp(1.0, -max_e)
-    for k in range(2):
-        x = (x0 if k == 0 else x1) * scale
-        t = x * _T27
-        hi = t - (t - x)
-        lo = x - hi
-        x = hi * hi
-        oldcsum = csum
-        csum += x
-        frac1 += (oldcsum - csum) + x
-        x = 2.0 * hi * lo
-        oldcsum = csum
-        csum += x
-        frac2 += (oldcsum - csum) + x
-        frac3 += lo * lo
-    h = math.sqrt(csum - 1.0 + (frac1 + frac2 + frac3))
-    x = h
-    t = x * _T27
-    hi = t - (t - x)
-    lo = x - hi
-    x = -hi * hi
-    oldcsum = csum
-    csum += x
-    frac1 += (oldcsum - csum) + x
-    x = -2.0 * hi * lo
-    oldcsum = csum
-    csum += x
-    frac2 += (oldcsum - csum) + x
-    x = -lo * lo
-    oldcsum = csum
-    csum += x
-    frac3 += (oldcsum - csum) + x
-    x = csum - 1.0 + (frac1 + frac2 + frac3)
-    return (h + x / (2.0 * h)) / scale
 
 
 # --- allocator (ReconfigAllocator) -----------------------------------------------------------
@@ -644,7 +568,7 @@ def _allocate(P, S, Fz, tx, ty, tz, out):
             if y != 0.0:
                 u0 = S[S_UCMD + i]
                 room = P[P_CMAX + i] - u0 if y > 0 else P[P_CMIN + i] - u0
-                lam = _pmin(lam, _pmax(0.0, room / y))
+                lam = pmin(lam, pmax(0.0, room / y))
         S[S_YAWFRAC] = lam
         for i in range(nu):
             S[S_UCMD + i] = S[S_UCMD + i] + lam * (S[S_NZ + i] * d)
@@ -678,7 +602,7 @@ def _allocate(P, S, Fz, tx, ty, tz, out):
         else:
             r = 0.0
         S[S_EQUIV + i] = S[S_USED + i] * r
-    S[S_XI] = math.nan if math.isnan(tot) else _pmax(xi, 0.0)
+    S[S_XI] = math.nan if math.isnan(tot) else pmax(xi, 0.0)
 
 
 @njit(cache=True)
@@ -704,7 +628,7 @@ def _trim_margin(P, S, Fz):
             else:
                 lo_min = _npmin(lo_min, lo)
                 hi_min = _npmin(hi_min, hi)
-    return _pmin(lo_min, hi_min)
+    return pmin(lo_min, hi_min)
 
 
 @njit(cache=True)
@@ -728,7 +652,7 @@ def _reconfigure(P, S, t, aux):
     nu = int(P[P_NU])
     mx = aux[A_CLASS]
     for j in range(1, nu):
-        mx = _pmax(mx, aux[A_CLASS + j])
+        mx = pmax(mx, aux[A_CLASS + j])
     S[S_MAXCLASS] = float(int(mx))
     if int(mx) >= 2:
         for j in range(nu):
@@ -827,13 +751,13 @@ def step(P, S, meas, ref, aux, out) -> None:
         U0 -= (cy * fx - sy * fy) / m
         U1 -= (sy * fx + cy * fy) / m
     psi_d = yaw if yaw_free else ref[R_YAW]
-    gz = _pmax(U2 + grav, 0.2 * grav)
+    gz = pmax(U2 + grav, 0.2 * grav)
     UF = m * math.sqrt(U0 * U0 + U1 * U1 + gz * gz)
     cp, sp = math.cos(psi_d), math.sin(psi_d)
     st = P[P_SINMT]
     mt = P[P_MAXTILT]
-    phi_d = math.asin(_pmin(_pmax(m * (U0 * sp - U1 * cp) / UF, -st), st))
-    theta_d = _pmin(_pmax(math.atan((U0 * cp + U1 * sp) / gz), -mt), mt)
+    phi_d = math.asin(pmin(pmax(m * (U0 * sp - U1 * cp) / UF, -st), st))
+    theta_d = pmin(pmax(math.atan((U0 * cp + U1 * sp) / gz), -mt), mt)
     if P[P_DTAU] > 0 and S[S_PREV_OK] != 0.0:
         a = P[P_DA]
         r0, r1 = S[S_TRATE], S[S_TRATE + 1]
@@ -887,9 +811,9 @@ def step(P, S, meas, ref, aux, out) -> None:
     s2 = A2 * z12 + z2
     dm2 = A2 * (z2 - C2 * z12) + F2 - edd2 + C2 * zd2
     if bl > 0:
-        sw0 = _pmin(_pmax(s0 / bl, -1.0), 1.0)
-        sw1 = _pmin(_pmax(s1 / bl, -1.0), 1.0)
-        sw2 = _pmin(_pmax(s2 / bl, -1.0), 1.0)
+        sw0 = pmin(pmax(s0 / bl, -1.0), 1.0)
+        sw1 = pmin(pmax(s1 / bl, -1.0), 1.0)
+        sw2 = pmin(pmax(s2 / bl, -1.0), 1.0)
     else:
         sw0, sw1, sw2 = _sign(s0), _sign(s1), _sign(s2)
     a0 = -dm0 - P[P_H] * (s0 + P[P_ALPHA] * sw0)
@@ -899,7 +823,7 @@ def step(P, S, meas, ref, aux, out) -> None:
         c, s_ = S[S_FC], S[S_FS]
         a0, a1, a2 = c * a0 - s_ * a1, s_ * a0 + c * a1, 0.0
         h_alpha = P[P_HA2]
-        demand_norm = _py_hypot(dm0, dm1)
+        demand_norm = py_hypot(dm0, dm1)
     else:
         h_alpha = P[P_HA3]
         demand_norm = math.sqrt(dm0 * dm0 + dm1 * dm1 + dm2 * dm2)

@@ -7,10 +7,10 @@ the Python controller bit for bit (``tests/test_compiled_pid_bsmc.py`` checks it
 make that hold:
 
 * Python's ``min``/``max`` of two floats are not IEEE ``fmin``/``fmax`` (a NaN argument is
-  returned or skipped depending on its position): :func:`_pmin`, :func:`_pmax` reproduce them;
+  returned or skipped depending on its position): :func:`pmin`, :func:`pmax` reproduce them;
 * ``math.hypot`` in CPython is not libm's ``hypot`` (it is CPython's own correctly rounded
   ``vector_norm``; numba calls libm, which differs in the last bit in ≈ 0.5 % of cases):
-  :func:`_py_hypot` is CPython 3.11's algorithm (the project's interpreter; 3.12 rewrote it
+  :func:`py_hypot` is CPython 3.11's algorithm (the project's interpreter; 3.12 rewrote it
   with ``fma``, which may round differently in rare cases).
 
 ``tan(radians(max_tilt_deg))``, which ``compute`` evaluates every call, is evaluated once by
@@ -54,6 +54,7 @@ import math
 import numpy as np
 from numba import njit
 
+from controllers.compiled._pymath import pmax, pmin, py_hypot
 from controllers.compiled.layout import (
     M_EULER,
     M_OMEGA,
@@ -93,88 +94,6 @@ P_N = 30
 S_I_POS = 0
 S_I_RATE = 3
 S_N = 6
-
-#: Dekker's splitting constant 2**27 + 1 (CPython's T27)
-_T27 = 134217729.0
-
-
-@njit(cache=True)
-def _pmin(a: float, b: float) -> float:
-    # Python's min(a, b): b only if b < a
-    return b if b < a else a
-
-
-@njit(cache=True)
-def _pmax(a: float, b: float) -> float:
-    # Python's max(a, b): b only if b > a
-    return b if b > a else a
-
-
-@njit(cache=True)
-def _py_hypot(a: float, b: float) -> float:
-    """CPython 3.11's ``math.hypot(a, b)`` (``vector_norm`` in Modules/mathmodule.c)."""
-    x0 = abs(a)
-    x1 = abs(b)
-    mx = 0.0
-    if x0 > mx:
-        mx = x0
-    if x1 > mx:
-        mx = x1
-    if math.isinf(mx):
-        return mx
-    if math.isnan(x0) or math.isnan(x1):
-        return math.nan
-    if mx == 0.0:
-        return mx
-    max_e = math.frexp(mx)[1]
-    csum = 1.0
-    frac1 = 0.0
-    frac2 = 0.0
-    frac3 = 0.0
-    if max_e < -1023:
-        # ldexp(1, -max_e) would overflow: CPython divides by max instead (both subnormal)
-        for k in range(2):
-            x = (x0 if k == 0 else x1) / mx
-            x = x * x
-            oldcsum = csum
-            csum += x
-            frac1 += (oldcsum - csum) + x
-        return mx * math.sqrt(csum - 1.0 + frac1)
-    scale = math.ldexp(1.0, -max_e)
-    for k in range(2):
-        x = (x0 if k == 0 else x1) * scale
-        t = x * _T27
-        hi = t - (t - x)
-        lo = x - hi
-        x = hi * hi
-        oldcsum = csum
-        csum += x
-        frac1 += (oldcsum - csum) + x
-        x = 2.0 * hi * lo
-        oldcsum = csum
-        csum += x
-        frac2 += (oldcsum - csum) + x
-        frac3 += lo * lo
-    h = math.sqrt(csum - 1.0 + (frac1 + frac2 + frac3))
-    x = h
-    t = x * _T27
-    hi = t - (t - x)
-    lo = x - hi
-    x = -hi * hi
-    oldcsum = csum
-    csum += x
-    frac1 += (oldcsum - csum) + x
-    x = -2.0 * hi * lo
-    oldcsum = csum
-    csum += x
-    frac2 += (oldcsum - csum) + x
-    x = -lo * lo
-    oldcsum = csum
-    csum += x
-    frac3 += (oldcsum - csum) + x
-    x = csum - 1.0 + (frac1 + frac2 + frac3)
-    return (h + x / (2.0 * h)) / scale
-
 
 def pack(ctrl: CascadedPID) -> tuple[np.ndarray, np.ndarray]:
     """``(P, S)`` of a :class:`~controllers.pid.CascadedPID` in its current state (after
@@ -228,25 +147,25 @@ def step(P, S, meas, ref, aux, out) -> None:
     lim = P[P_I_POS_LIM]
     zone = P[P_I_POS_ZONE]
     if abs(ex) < zone:
-        S[S_I_POS] = _pmin(lim, _pmax(-lim, S[S_I_POS] + P[P_KI_POS] * ex * dt))
+        S[S_I_POS] = pmin(lim, pmax(-lim, S[S_I_POS] + P[P_KI_POS] * ex * dt))
     if abs(ey) < zone:
-        S[S_I_POS + 1] = _pmin(lim, _pmax(-lim, S[S_I_POS + 1] + P[P_KI_POS + 1] * ey * dt))
+        S[S_I_POS + 1] = pmin(lim, pmax(-lim, S[S_I_POS + 1] + P[P_KI_POS + 1] * ey * dt))
     if abs(ez) < zone:
-        S[S_I_POS + 2] = _pmin(lim, _pmax(-lim, S[S_I_POS + 2] + P[P_KI_POS + 2] * ez * dt))
+        S[S_I_POS + 2] = pmin(lim, pmax(-lim, S[S_I_POS + 2] + P[P_KI_POS + 2] * ez * dt))
     ax = rax + P[P_KP_POS] * ex + P[P_KD_POS] * (rvx - vx) + S[S_I_POS]
     ay = ray + P[P_KP_POS + 1] * ey + P[P_KD_POS + 1] * (rvy - vy) + S[S_I_POS + 1]
     az = raz + P[P_KP_POS + 2] * ez + P[P_KD_POS + 2] * (rvz - vz) + S[S_I_POS + 2]
     grav = P[P_GRAV]
-    azg = _pmax(az + grav, 0.2 * grav)
+    azg = pmax(az + grav, 0.2 * grav)
     tmax = P[P_TMAX]
-    h = _py_hypot(ax, ay)
+    h = py_hypot(ax, ay)
     if h > tmax * azg:
         s = tmax * azg / h
         ax, ay = ax * s, ay * s
     yaw_d = ref[R_YAW]
     cy, sy = math.cos(yaw_d), math.sin(yaw_d)
     norm = math.sqrt(ax * ax + ay * ay + azg * azg)
-    roll_d = math.asin(_pmax(-1.0, _pmin(1.0, (ax * sy - ay * cy) / norm)))
+    roll_d = math.asin(pmax(-1.0, pmin(1.0, (ax * sy - ay * cy) / norm)))
     pitch_d = math.atan2(ax * cy + ay * sy, azg)
     roll, pitch, yaw = meas[M_EULER], meas[M_EULER + 1], meas[M_EULER + 2]
     cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
@@ -255,22 +174,22 @@ def step(P, S, meas, ref, aux, out) -> None:
     zb1 = cr * sp * syaw - sr * cyaw
     zb2 = cr * cp
     fz = P[P_M] * (ax * zb0 + ay * zb1 + azg * zb2)
-    fz = _pmin(_pmax(fz, 0.0), P[P_FMAX])
+    fz = pmin(pmax(fz, 0.0), P[P_FMAX])
 
     e_r = roll_d - roll
     e_p = pitch_d - pitch
     e_y = math.atan2(math.sin(yaw_d - yaw), math.cos(yaw_d - yaw))
     mr = P[P_MAX_RATE]
     yaw_rate = ref[R_YAW_RATE]
-    pd = _pmin(mr, _pmax(-mr, P[P_KP_ATT] * e_r)) - sp * (yaw_rate)
-    qd = _pmin(mr, _pmax(-mr, P[P_KP_ATT + 1] * e_p))
-    rd = _pmin(mr, _pmax(-mr, P[P_KP_ATT + 2] * e_y + yaw_rate))
+    pd = pmin(mr, pmax(-mr, P[P_KP_ATT] * e_r)) - sp * (yaw_rate)
+    qd = pmin(mr, pmax(-mr, P[P_KP_ATT + 1] * e_p))
+    rd = pmin(mr, pmax(-mr, P[P_KP_ATT + 2] * e_y + yaw_rate))
     p, q, r = meas[M_OMEGA], meas[M_OMEGA + 1], meas[M_OMEGA + 2]
     lim = P[P_I_RATE_LIM]
     ep, eq, er = pd - p, qd - q, rd - r
-    S[S_I_RATE] = _pmin(lim, _pmax(-lim, S[S_I_RATE] + P[P_KI_RATE] * ep * dt))
-    S[S_I_RATE + 1] = _pmin(lim, _pmax(-lim, S[S_I_RATE + 1] + P[P_KI_RATE + 1] * eq * dt))
-    S[S_I_RATE + 2] = _pmin(lim, _pmax(-lim, S[S_I_RATE + 2] + P[P_KI_RATE + 2] * er * dt))
+    S[S_I_RATE] = pmin(lim, pmax(-lim, S[S_I_RATE] + P[P_KI_RATE] * ep * dt))
+    S[S_I_RATE + 1] = pmin(lim, pmax(-lim, S[S_I_RATE + 1] + P[P_KI_RATE + 1] * eq * dt))
+    S[S_I_RATE + 2] = pmin(lim, pmax(-lim, S[S_I_RATE + 2] + P[P_KI_RATE + 2] * er * dt))
     Ix, Iy, Iz = P[P_I], P[P_I + 1], P[P_I + 2]
     gx = q * r * (Iz - Iy)
     gy = p * r * (Ix - Iz)

@@ -316,3 +316,12 @@ def test_chunks_always_land_on_the_hook_interval():
         c = _chunk(every, limit)
         assert 1 <= c <= max(limit, 1) and every % c == 0
     assert _chunk(33, 2000) == 33 and _chunk(2500, 2000) == 1250
+
+
+def test_an_observer_faster_than_the_controller_gives_the_same_flight(repo):
+    # bank at 1 kHz, controller at 500 Hz: observer-only ticks between control ticks
+    a, b = _scenario_both(
+        str(repo / "scenarios/s001_flight.toml"), 'controller.name="template"',
+        "controller.gains={}", "controller.rate_hz=500.0", "sim.duration_s=2.4",
+    )
+    _assert_identical(a, b)

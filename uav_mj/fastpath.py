@@ -29,6 +29,7 @@ filled before each flight. Every array it points at is owned by this module's
 
 from __future__ import annotations
 
+import ctypes
 import importlib
 import math
 from collections.abc import Callable
@@ -588,8 +589,9 @@ def pre(s):
     if not _check_state(s, cfg, ist, fst, t):
         return 0
     # the previous sample's actuator force: what MuJoCo applied over the last control period
+    # (the Python loop reads it after each control period's chunk, i.e. before this tick)
     afp = ist[I_AFP]
-    if afp >= 0:
+    if ctrl_tick and afp >= 0:
         af = _f(s, AFORCE)
         ta = _f(s, T_AFORCE)
         nu = cfg[C_NU]
@@ -891,8 +893,6 @@ class CompiledFlight:
         if key not in _CALLBACKS:
             obs_step = self.obs_mod.step if self.obs_mod else no_observer
             cb = _callback(self.ctrl_mod.step, obs_step)
-            import ctypes
-
             _CALLBACKS[key] = (cb, ctypes.cast(
                 cb.address, ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)))
         self.cfunc, self.fnptr = _CALLBACKS[key]

@@ -325,3 +325,33 @@ def test_an_observer_faster_than_the_controller_gives_the_same_flight(repo):
         "controller.gains={}", "controller.rate_hz=500.0", "sim.duration_s=2.4",
     )
     _assert_identical(a, b)
+
+
+def test_the_callback_module_is_generated_cached_and_replaced_when_sources_change(
+    monkeypatch, tmp_path
+):
+    import controllers.compiled.template as kernel
+    from uav_mj import fastpath
+
+    monkeypatch.setenv("UAV_MJ_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(fastpath, "_CALLBACKS", {})
+    prefix = "cb_controllers_compiled_template__none_"
+    stale = tmp_path / f"{prefix}0000000000000000.py"
+    stale.write_text("raise RuntimeError('a stale callback module must never be imported')\n")
+    sim = Simulation(make_scenario("pixhawk_quad", controller=TEMPLATE, sim={"duration_s": 0.3}))
+    res = sim.run()
+    assert sim.backend == "compiled" and not res.diverged
+    files = sorted(tmp_path.glob(f"{prefix}*.py"))
+    assert len(files) == 1 and files[0] != stale  # the stale version is gone
+    assert files[0].stem.endswith(fastpath._sources_digest([kernel, None]))
+    assert list((tmp_path / "__pycache__").glob("*.nbi"))  # numba cached the callback
+    # the digest covers a kernel's own source file, wherever it lives: edit it, and the
+    # callback is rebuilt under a new name
+    import types
+
+    user_kernel = types.ModuleType("my_kernel")
+    user_kernel.__file__ = str(tmp_path / "my_kernel.py")
+    (tmp_path / "my_kernel.py").write_text("x = 1\n")
+    before = fastpath._sources_digest([user_kernel, None])
+    (tmp_path / "my_kernel.py").write_text("x = 2\n")
+    assert fastpath._sources_digest([user_kernel, None]) != before

@@ -12,6 +12,7 @@ import ctypes
 
 import mujoco
 import numpy as np
+from llvmlite import ir as llvm_ir
 from numba import types
 from numba.extending import intrinsic
 
@@ -33,6 +34,33 @@ ptr_f64 = _pointer_intrinsic(types.float64)
 ptr_i64 = _pointer_intrinsic(types.int64)
 ptr_i32 = _pointer_intrinsic(types.int32)
 ptr_i8 = _pointer_intrinsic(types.int8)
+
+
+#: The external symbol a cached callback reads its slot table's address from (see
+#: :func:`slot_symbol_address`); defined per process with ``llvmlite.binding.add_symbol``.
+SLOT_SYMBOL = "uav_mj_slot_table"
+
+
+@intrinsic
+def slot_symbol_address(typingctx):
+    """Address of the process's slot table, through an *external* LLVM symbol.
+
+    Machine code that embeds a Python object's address cannot be cached (the address changes
+    with every process). Code that references an undeclared external symbol can: the loader
+    resolves it when the cached object code is linked into this process, to whatever address
+    ``llvmlite.binding.add_symbol(SLOT_SYMBOL, ...)`` registered.
+    """
+    sig = types.int64()
+
+    def codegen(context, builder, signature, args):
+        mod = builder.module
+        gv = mod.globals.get(SLOT_SYMBOL)
+        if gv is None:
+            gv = llvm_ir.GlobalVariable(mod, llvm_ir.IntType(64), name=SLOT_SYMBOL)
+            gv.linkage = "external"
+        return builder.ptrtoint(gv, llvm_ir.IntType(64))
+
+    return sig, codegen
 
 
 def address(a: np.ndarray) -> int:

@@ -336,6 +336,11 @@ def test_the_callback_module_is_generated_cached_and_replaced_when_sources_chang
     monkeypatch.setenv("UAV_MJ_CACHE_DIR", str(tmp_path))
     monkeypatch.setattr(fastpath, "_CALLBACKS", {})
     prefix = "cb_controllers_compiled_template__none_"
+    # this process may hold the module from the default cache folder already: import afresh
+    import sys
+
+    monkeypatch.delitem(sys.modules, prefix + fastpath._sources_digest([kernel, None]),
+                        raising=False)
     stale = tmp_path / f"{prefix}0000000000000000.py"
     stale.write_text("raise RuntimeError('a stale callback module must never be imported')\n")
     sim = Simulation(make_scenario("pixhawk_quad", controller=TEMPLATE, sim={"duration_s": 0.3}))

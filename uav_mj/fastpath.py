@@ -24,7 +24,10 @@ tables, checks MuJoCo's instability warnings, drives the progress bar and the vi
 
 The kernel finds its arrays through the *slot*: an int64 table of (address, length) pairs,
 filled before each flight. Every array it points at is owned by this module's
-:class:`CompiledFlight` or by the Simulation, and lives as long as the flight.
+:class:`CompiledFlight` or by the Simulation, and lives as long as the flight. The callback of
+each controller/observer kernel pair is a generated module in :func:`callback_cache_dir`,
+named by a hash of the sources it links, so numba caches it across processes; it reaches the
+slot through an external symbol each process defines (:func:`_cached_callback`).
 """
 
 from __future__ import annotations

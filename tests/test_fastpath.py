@@ -360,3 +360,25 @@ def test_the_callback_module_is_generated_cached_and_replaced_when_sources_chang
     before = fastpath._sources_digest([user_kernel, None])
     (tmp_path / "my_kernel.py").write_text("x = 2\n")
     assert fastpath._sources_digest([user_kernel, None]) != before
+
+
+def test_a_prime_number_of_steps_still_flies_in_long_chunks():
+    # 5.003 s = 5003 physics steps, a prime beyond one chunk: without a hook no divisor is
+    # needed, so MuJoCo steps in chunks of the noise-table limit, not one step at a time
+    from uav_mj import fastpath
+
+    calls = []
+    real = fastpath.mujoco.mj_step
+
+    def counting(m, d, n=1):
+        calls.append(n)
+        return real(m, d, n)
+
+    sim = Simulation(make_scenario("pixhawk_quad", controller=TEMPLATE,
+                                   sim={"duration_s": 5.003}))
+    fastpath.mujoco.mj_step = counting
+    try:
+        res = sim.run()
+    finally:
+        fastpath.mujoco.mj_step = real
+    assert res.physics_steps == 5003 and len(calls) == -(-5003 // sim._fast.chunk_limit)

@@ -1282,7 +1282,8 @@ class CompiledFlight:
         m, d = sim.model, sim.data
         _SLOT[:] = self._slot
         div = min(sim.ctrl_div, sim.obs_div or sim.ctrl_div)
-        chunk = _chunk(every, self.chunk_limit)
+        # with a hook, chunks land on its interval; without one, as long as the noise allows
+        chunk = _chunk(every, self.chunk_limit) if on_chunk is not None else self.chunk_limit
         steps = 0
         previous = mujoco.get_mjcb_control()
         if previous is not None:

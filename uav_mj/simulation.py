@@ -487,10 +487,10 @@ class Simulation:
         t_wall = time.perf_counter()
         if bar is not None:
             bar.reset(total=bar.total)
-        div = self.ctrl_div
+        # the hook interval: the video's frames, else the progress bar's 100 control periods
         every = sample_every if (on_sample is not None and sample_every) else 0
-        if bar is not None:
-            every = min(every, 100 * div) if every else 100 * div
+        if bar is not None and not every:
+            every = 100 * self.ctrl_div
 
         def on_chunk(steps: int) -> None:
             if on_sample is not None and every and sample_every and steps % sample_every == 0:
@@ -502,9 +502,7 @@ class Simulation:
         if on_sample is not None and sample_every:
             on_sample(self, 0)
         try:
-            steps, div_info = fast.run(
-                self.n_steps, on_chunk if every else None, every or self.n_steps
-            )
+            steps, div_info = fast.run(self.n_steps, on_chunk if every else None, every)
         finally:
             if bar is not None:
                 bar.close()

@@ -54,8 +54,11 @@ __all__ = [
     "decision_accumulate",
     "drag_specific_force_into",
     "filter_step6",
+    "filter_step_into",
+    "filter_work_size",
     "observable_into",
     "pairwise_sum",
+    "pairwise_sum_into",
 ]
 
 #: decision_accumulate's return codes (a value ≥ 0 is the new ``isolated`` rotor).
@@ -129,21 +132,61 @@ def filter_step6(x, P, Phi, nis, nis_logdet, T6, base, z, a_drag, use_drag, clam
     (:func:`bank_constants`) and pass ``*constants``.
     """
     nu = x.shape[0]
+    filter_step_into(x, P, Phi, True, nis, nis_logdet, T6[0], T6[3], base, z, a_drag, use_drag,
+                     clamp, Cbase, Gstack, A0, A0S, sqS, Qmat, Rmat, q2, gain_lo, gain_hi,
+                     p_gain_max, np.empty(filter_work_size(nu)))
+
+
+@_njit
+def filter_work_size(nu):
+    """Floats of work space :func:`filter_step_into` needs for ``nu`` filters."""
+    return 12 * nu + 400
+
+
+@_njit
+def filter_step_into(x, P, Phi, write_phi, nis, nis_logdet, Tm, Tn, base, z, a_drag, use_drag,
+                     clamp, Cbase, Gstack, A0, A0S, sqS, Qmat, Rmat, q2, gain_lo, gain_hi,
+                     p_gain_max, work):
+    """:func:`filter_step6` with its work matrices in ``work`` (≥ :func:`filter_work_size`
+    floats, contents irrelevant) and the lagged thrusts as ``Tm`` (period mean, T6's first three
+    rows) and ``Tn`` (at the sample, its last three): allocation-free, so the compiled flight
+    path (``compiled_bank``) runs the very same code. ``Phi`` is written only when
+    ``write_phi``.
+    """
+    nu = x.shape[0]
+    o = 0
+    C6 = work[o:o + 6 * nu].reshape((6, nu))  # d[ω⁺; a⁺]/dg_j
+    o += 6 * nu
+    gam = work[o:o + 6 * nu].reshape((6, nu))
+    o += 6 * nu
+    w0 = work[o:o + 6]  # [dt·ω̇, a] with the assumed gains
+    GG = work[o + 6:o + 42].reshape((6, 6))  # Σ_j γ_j γ_jᵀ over all rotors
+    A = work[o + 42:o + 51].reshape((3, 3))  # √S ∂ω⁺/∂ω
+    Ah = work[o + 51:o + 60].reshape((3, 3))  # A0 + ½ dt M(ω)
+    phi = work[o + 60:o + 66]  # √S ∂[ω⁺; a⁺]/∂g_i
+    xp = work[o + 66:o + 73]
+    T = work[o + 73:o + 122].reshape((7, 7))  # Φ̄ P
+    Pp = work[o + 122:o + 171].reshape((7, 7))  # P⁻
+    S = work[o + 171:o + 207].reshape((6, 6))
+    L = work[o + 207:o + 243].reshape((6, 6))  # only its strict lower part is read
+    rdiag = work[o + 243:o + 249]  # 1 / L_jj
+    V = work[o + 249:o + 291].reshape((7, 6))
+    K = work[o + 291:o + 333].reshape((7, 6))
+    KHP = work[o + 333:o + 382].reshape((7, 7))
+    v = work[o + 382:o + 388]
+    y = work[o + 388:o + 394]
+    inn = work[o + 394:o + 400]
     # --- quantities shared by all filters ----------------------------------------------------
-    C6 = np.empty((6, nu))  # d[ω⁺; a⁺]/dg_j
-    w0 = np.empty(6)  # [dt·ω̇, a] with the assumed gains
     for r in range(6):
         acc = 0.0
         for j in range(nu):
-            c = Cbase[r, j] * T6[r, j]
+            c = Cbase[r, j] * (Tm[j] if r < 3 else Tn[j])
             C6[r, j] = c
             acc += c * base[j]
         w0[r] = acc
     if use_drag:
         for r in range(3):
             w0[3 + r] += a_drag[r]
-    gam = np.empty((6, nu))
-    GG = np.empty((6, 6))  # Σ_j γ_j γ_jᵀ over all rotors
     if q2 > 0.0:
         for r in range(6):
             for j in range(nu):
@@ -154,22 +197,6 @@ def filter_step6(x, P, Phi, nis, nis_logdet, T6, base, z, a_drag, use_drag, clam
                 for j in range(nu):
                     acc += gam[r, j] * gam[s, j]
                 GG[r, s] = acc
-
-    A = np.empty((3, 3))  # √S ∂ω⁺/∂ω
-    Ah = np.empty((3, 3))  # A0 + ½ dt M(ω)
-    phi = np.empty(6)  # √S ∂[ω⁺; a⁺]/∂g_i
-    xp = np.empty(7)
-    T = np.empty((7, 7))  # Φ̄ P
-    Pp = np.empty((7, 7))  # P⁻
-    S = np.empty((6, 6))
-    L = np.zeros((6, 6))
-    rdiag = np.empty(6)  # 1 / L_jj
-    V = np.empty((7, 6))
-    K = np.empty((7, 6))
-    KHP = np.empty((7, 7))
-    v = np.empty(6)
-    y = np.empty(6)
-    inn = np.empty(6)
 
     for f in range(nu):
         o0 = x[f, 0]
@@ -185,12 +212,15 @@ def filter_step6(x, P, Phi, nis, nis_logdet, T6, base, z, a_drag, use_drag, clam
                 Ah[r, c] = m1 + A0[r, c]
                 a = m2 + A0S[r, c]
                 A[r, c] = a
-                Phi[f, r, c] = a
+                if write_phi:
+                    Phi[f, r, c] = a
         for r in range(6):
             p_ = C6[r, f] * sqS
             phi[r] = p_
-            Phi[f, r, 6] = p_
-        Phi[f, 6, 6] = sqS
+            if write_phi:
+                Phi[f, r, 6] = p_
+        if write_phi:
+            Phi[f, 6, 6] = sqS
         for r in range(6):
             xp[r] = C6[r, f] * d + w0[r]
         for r in range(3):
@@ -365,27 +395,36 @@ def pairwise_sum(a, lo, n):
     """``a[lo:lo + n].sum()`` exactly as numpy computes it (pairwise: blocks of 8 within 128).
 
     numpy splits a longer run in two halves (the first a multiple of 8) recursively; the
-    recursion is unrolled here with explicit stacks (numba's cache cannot reload recursive
-    functions).
+    recursion is unrolled with explicit stacks (numba's cache cannot reload recursive
+    functions), here allocated per call: :func:`pairwise_sum_into` takes them from the caller.
     """
     if n <= 128:
         return _pairwise_block(a, lo, n)
-    cap = 256
-    st_lo = np.empty(cap, dtype=np.int64)
-    st_n = np.empty(cap, dtype=np.int64)
-    st_combine = np.empty(cap, dtype=np.bool_)
-    vals = np.empty(cap)
-    top = 0
+    return pairwise_sum_into(a, lo, n, np.empty(4 * 128))
+
+
+@_njit
+def pairwise_sum_into(a, lo, n, st):
+    """:func:`pairwise_sum` with its four stacks (start, length, combine flag, partial sums) in
+    the float64 array ``st``, ``4 · cap`` long; the recursion depth needs 1 + 2·depth ≤ 93
+    entries for any run below 2⁵³, so cap = 128 suffices. Allocation-free."""
+    if n <= 128:
+        return _pairwise_block(a, lo, n)
+    cap = st.size // 4
+    st_lo = st[0:cap]
+    st_n = st[cap:2 * cap]
+    st_combine = st[2 * cap:3 * cap]
+    vals = st[3 * cap:4 * cap]
     nv = 0
     st_lo[0] = lo
     st_n[0] = n
-    st_combine[0] = False
+    st_combine[0] = 0.0
     top = 1
     while top > 0:
         top -= 1
-        lo_ = st_lo[top]
-        n_ = st_n[top]
-        if st_combine[top]:  # both halves done: left + right
+        lo_ = int(st_lo[top])
+        n_ = int(st_n[top])
+        if st_combine[top] != 0.0:  # both halves done: left + right
             nv -= 1
             vals[nv - 1] = vals[nv - 1] + vals[nv]
         elif n_ <= 128:
@@ -394,13 +433,13 @@ def pairwise_sum(a, lo, n):
         else:
             n2 = n_ // 2
             n2 -= n2 % 8
-            st_combine[top] = True
+            st_combine[top] = 1.0
             st_lo[top + 1] = lo_ + n2  # right half, summed second
             st_n[top + 1] = n_ - n2
-            st_combine[top + 1] = False
+            st_combine[top + 1] = 0.0
             st_lo[top + 2] = lo_  # left half, summed first
             st_n[top + 2] = n2
-            st_combine[top + 2] = False
+            st_combine[top + 2] = 0.0
             top += 3
     return vals[0]
 

@@ -13,12 +13,12 @@ What is mirrored, in the Python bank's order (so that results are bit for bit eq
 2. ``t < t_start − 1e-9``: nothing else (nominal diagnosis); the first step at or after
    ``t_start`` only initialises the filters from the measurement (``EKFBank.start``).
 3. The drag specific force (``_kernel.drag_specific_force_into``) when the bank models drag.
-4. ``_kernel.filter_step6`` (re-written here: the kernel allocates its work matrices with
-   ``np.empty`` on every call; here they live in ``S``'s scratch region), with the
-   every-8th-step divergence guards.
+4. ``_kernel.filter_step_into`` (the code of the bank's own numba backend, with its work
+   matrices in ``S``'s scratch region), with the every-8th-step divergence guards.
 5. The observability gate (``_kernel.observable_into``) when ``min_excitation > 0``.
-6. ``FaultDecision._update_kernel``: ``_kernel.decision_accumulate`` (re-written: its exact
-   once-per-window re-sum allocates a stack for windows longer than 128 samples), then the rare
+6. ``FaultDecision._update_kernel``: ``_kernel.decision_accumulate`` (mirrored on the ``S``
+   layout, whose flags are floats; its exact once-per-window re-sum is
+   ``_kernel.pairwise_sum_into`` with the stacks in ``S``), then the rare
    ``_transitions`` (classification with hysteresis, isolation gate, confirmation time,
    sequential acceptance, bands, ``base``, ``isolated``), which stay in Python in the bank.
 7. ``EKFBank._apply_changes``: each class change is recorded as an event and, for a rotor newly
@@ -116,7 +116,6 @@ those, delete this package's ``__pycache__/*.nbi, *.nbc``.
 
 from __future__ import annotations
 
-import math
 import re
 import warnings
 from typing import TYPE_CHECKING
@@ -129,9 +128,11 @@ from controllers.observers import _kernel
 from controllers.observers._kernel import (
     NO_CHANGE,
     TRANSITIONS,
-    _pairwise_block,
     drag_specific_force_into,
+    filter_step_into,
+    filter_work_size,
     observable_into,
+    pairwise_sum_into,
 )
 from controllers.observers.decision import FAILURE, GAIN_FAULT, HEALTHY
 from uav_mj.types import CLASS_NAMES, Diagnosis
@@ -220,31 +221,14 @@ S_FAULTY = S_SINCE + NU_MAX
 S_LO = S_FAULTY + NU_MAX
 S_HI = S_LO + NU_MAX
 S_SCRATCH = S_HI + NU_MAX
-# scratch (W_*): the work arrays of one step, named as in _kernel.filter_step6
+# scratch (W_*): the work arrays of one step
 W_TM = S_SCRATCH  # period-mean lagged thrust (nu)
 W_TN = W_TM + NU_MAX  # lagged thrust at the sample (nu)
 W_OBS = W_TN + NU_MAX  # observable flags (nu)
 W_ADRAG = W_OBS + NU_MAX  # drag specific force (3)
-W_C6 = W_ADRAG + 3  # (6, nu)
-W_GAM = W_C6 + 6 * NU_MAX  # (6, nu)
-W_W0 = W_GAM + 6 * NU_MAX  # (6)
-W_GG = W_W0 + 6  # (6, 6)
-W_A = W_GG + 36  # (3, 3)
-W_AH = W_A + 9  # (3, 3)
-W_PHI = W_AH + 9  # (6)
-W_XP = W_PHI + 6  # (7)
-W_T = W_XP + 7  # (7, 7)
-W_PP = W_T + 49  # (7, 7)
-W_SM = W_PP + 49  # (6, 6)
-W_L = W_SM + 36  # (6, 6), strictly lower part used
-W_RDIAG = W_L + 36  # (6)
-W_V = W_RDIAG + 6  # (7, 6)
-W_K = W_V + 42  # (7, 6)
-W_KHP = W_K + 42  # (7, 7)
-W_V6 = W_KHP + 49  # (6)
-W_Y6 = W_V6 + 6  # (6)
-W_INN = W_Y6 + 6  # (6)
-W_BETA = W_INN + 6  # β̂ = 1 − trusted (nu)
+#: the filter step's work space (_kernel.filter_step_into): 12·NU_MAX + 400 floats
+W_FILTER = W_ADRAG + 3
+W_BETA = W_FILTER + 12 * NU_MAX + 400  # β̂ = 1 − trusted (nu)
 W_TGT = W_BETA + NU_MAX  # target classes (nu)
 W_CHG = W_TGT + NU_MAX  # class changes of one step, (rotor, old, new) × nu
 #: entries of each of the four stacks of the exact window re-sum: numpy's pairwise recursion
@@ -589,246 +573,18 @@ def _outputs(P, S, nu, diag_out, tel_out):
 
 @_jit
 def _filter_step(P, S, nu, z, use_drag, clamp):
-    """``_kernel.filter_step6`` with its work arrays in ``S`` (same expressions, same order)."""
+    """``_kernel.filter_step_into`` on the ``S`` layout: the Python bank's numba kernel itself,
+    with its work arrays in ``S``'s scratch and no Φ̄ buffer."""
     x = S[S_X:S_X + 7 * nu].reshape((nu, 7))
-    Pc = S[S_COV:S_COV + 49 * nu].reshape((nu, 7, 7))
-    nis = S[S_NIS:S_NIS + nu]
-    nis_logdet = S[S_NIS_LOGDET:S_NIS_LOGDET + nu]
-    Tm = S[W_TM:W_TM + nu]
-    Tn = S[W_TN:W_TN + nu]
-    base = S[S_BASE:S_BASE + nu]
-    a_drag = S[W_ADRAG:W_ADRAG + 3]
-    Cbase = P[P_CBASE:P_CBASE + 6 * nu].reshape((6, nu))
-    Gstack = P[P_GSTACK:P_GSTACK + 81].reshape((3, 27))
-    A0 = P[P_A0:P_A0 + 9].reshape((3, 3))
-    A0S = P[P_A0S:P_A0S + 9].reshape((3, 3))
-    Qmat = P[P_QMAT:P_QMAT + 49].reshape((7, 7))
-    Rmat = P[P_RMAT:P_RMAT + 36].reshape((6, 6))
-    sqS = P[P_SQS]
-    q2 = P[P_Q2]
-    C6 = S[W_C6:W_C6 + 6 * nu].reshape((6, nu))
-    gam = S[W_GAM:W_GAM + 6 * nu].reshape((6, nu))
-    w0 = S[W_W0:W_W0 + 6]
-    GG = S[W_GG:W_GG + 36].reshape((6, 6))
-    A = S[W_A:W_A + 9].reshape((3, 3))
-    Ah = S[W_AH:W_AH + 9].reshape((3, 3))
-    phi = S[W_PHI:W_PHI + 6]
-    xp = S[W_XP:W_XP + 7]
-    T = S[W_T:W_T + 49].reshape((7, 7))
-    Pp = S[W_PP:W_PP + 49].reshape((7, 7))
-    Sm = S[W_SM:W_SM + 36].reshape((6, 6))
-    L = S[W_L:W_L + 36].reshape((6, 6))
-    rdiag = S[W_RDIAG:W_RDIAG + 6]
-    V = S[W_V:W_V + 42].reshape((7, 6))
-    K = S[W_K:W_K + 42].reshape((7, 6))
-    KHP = S[W_KHP:W_KHP + 49].reshape((7, 7))
-    v = S[W_V6:W_V6 + 6]
-    y = S[W_Y6:W_Y6 + 6]
-    inn = S[W_INN:W_INN + 6]
-
-    # --- quantities shared by all filters (T6 rows 0..2 = T̄, rows 3..5 = T⁺) ------------------
-    for r in range(6):
-        acc = 0.0
-        for j in range(nu):
-            c = Cbase[r, j] * (Tm[j] if r < 3 else Tn[j])
-            C6[r, j] = c
-            acc += c * base[j]
-        w0[r] = acc
-    if use_drag:
-        for r in range(3):
-            w0[3 + r] += a_drag[r]
-    if q2 > 0.0:
-        for r in range(6):
-            for j in range(nu):
-                gam[r, j] = C6[r, j] * base[j]
-        for r in range(6):
-            for s in range(6):
-                acc = 0.0
-                for j in range(nu):
-                    acc += gam[r, j] * gam[s, j]
-                GG[r, s] = acc
-
-    for f in range(nu):
-        o0 = x[f, 0]
-        o1 = x[f, 1]
-        o2 = x[f, 2]
-        d = x[f, 6] - base[f]
-        # --- state prediction --------------------------------------------------------------
-        for r in range(3):
-            for c in range(3):
-                k = 3 * r + c
-                m1 = o0 * Gstack[0, 9 + k] + o1 * Gstack[1, 9 + k] + o2 * Gstack[2, 9 + k]
-                m2 = o0 * Gstack[0, 18 + k] + o1 * Gstack[1, 18 + k] + o2 * Gstack[2, 18 + k]
-                Ah[r, c] = m1 + A0[r, c]
-                A[r, c] = m2 + A0S[r, c]
-        for r in range(6):
-            phi[r] = C6[r, f] * sqS
-        for r in range(6):
-            xp[r] = C6[r, f] * d + w0[r]
-        for r in range(3):
-            xp[r] += Ah[r, 0] * o0 + Ah[r, 1] * o1 + Ah[r, 2] * o2
-        xp[6] = x[f, 6]
-
-        # --- covariance prediction, structural zeros of Φ̄ skipped --------------------------
-        for c in range(7):
-            p6 = Pc[f, 6, c]
-            for r in range(3):
-                T[r, c] = (A[r, 0] * Pc[f, 0, c] + A[r, 1] * Pc[f, 1, c] + A[r, 2] * Pc[f, 2, c]
-                           + phi[r] * p6)
-            for r in range(3, 6):
-                T[r, c] = phi[r] * p6
-            T[6, c] = sqS * p6
-        for r in range(7):
-            t6 = T[r, 6]
-            for s in range(3):
-                Pp[r, s] = T[r, 0] * A[s, 0] + T[r, 1] * A[s, 1] + T[r, 2] * A[s, 2] + t6 * phi[s]
-            for s in range(3, 6):
-                Pp[r, s] = t6 * phi[s]
-            Pp[r, 6] = t6 * sqS
-        if q2 > 0.0:
-            for r in range(6):
-                for s in range(6):
-                    Pp[r, s] += q2 * (GG[r, s] - gam[r, f] * gam[s, f])
-        for r in range(7):
-            for s in range(7):
-                Pp[r, s] += Qmat[r, s]
-
-        # --- update with H = [I6 0] ----------------------------------------------------------
-        for r in range(6):
-            inn[r] = z[r] - xp[r]
-            for s in range(6):
-                Sm[r, s] = Pp[r, s] + Rmat[r, s]
-        det_l = 1.0
-        for j in range(6):
-            acc = Sm[j, j]
-            for k in range(j):
-                acc -= L[j, k] * L[j, k]
-            ljj = math.sqrt(acc)
-            det_l *= ljj
-            rd = 1.0 / ljj
-            rdiag[j] = rd
-            for i in range(j + 1, 6):
-                acc = Sm[i, j]
-                for k in range(j):
-                    acc -= L[i, k] * L[j, k]
-                L[i, j] = acc * rd
-        logdet = 2.0 * math.log(det_l)
-        for r in range(7):
-            for i in range(6):
-                acc = Pp[r, i]
-                for k in range(i):
-                    acc -= L[i, k] * V[r, k]
-                V[r, i] = acc * rdiag[i]
-            for i in range(5, -1, -1):
-                acc = V[r, i]
-                for k in range(i + 1, 6):
-                    acc -= L[k, i] * K[r, k]
-                K[r, i] = acc * rdiag[i]
-        for i in range(6):
-            acc = inn[i]
-            for k in range(i):
-                acc -= L[i, k] * v[k]
-            v[i] = acc * rdiag[i]
-        for i in range(5, -1, -1):
-            acc = v[i]
-            for k in range(i + 1, 6):
-                acc -= L[k, i] * y[k]
-            y[i] = acc * rdiag[i]
-        q = 0.0
-        for k in range(6):
-            q += y[k] * inn[k]
-        nis[f] = q
-        nis_logdet[f] = q + logdet
-        for r in range(7):
-            acc = 0.0
-            for k in range(6):
-                acc += K[r, k] * inn[k]
-            x[f, r] = xp[r] + acc
-        for r in range(7):
-            for s in range(7):
-                acc = 0.0
-                for k in range(6):
-                    acc += K[r, k] * Pp[s, k]
-                KHP[r, s] = acc
-        for r in range(7):
-            for s in range(r, 7):
-                acc = 0.0
-                for k in range(6):
-                    acc += V[r, k] * V[s, k]
-                a = acc + Pp[r, s] - KHP[r, s] - KHP[s, r]
-                b = acc + Pp[s, r] - KHP[s, r] - KHP[r, s]
-                p_ = (a + b) * 0.5
-                Pc[f, r, s] = p_
-                Pc[f, s, r] = p_
-
-    # --- divergence guards (_clamp_bank) ---------------------------------------------------------
-    if clamp:
-        gain_lo = P[P_GAIN_LO]
-        gain_hi = P[P_GAIN_HI]
-        p_gain_max = P[P_PGAIN_MAX]
-        over = False
-        bad = False
-        for f in range(nu):
-            g_ = x[f, 6]
-            if g_ < gain_lo:
-                g_ = gain_lo
-            if g_ > gain_hi:
-                g_ = gain_hi
-            x[f, 6] = g_
-            p66 = Pc[f, 6, 6]
-            if p66 != p66:
-                bad = True  # NaN: numpy's max is NaN and the cap is not applied
-            elif p66 > p_gain_max:
-                over = True
-        if over and not bad:
-            for f in range(nu):
-                fac = math.sqrt(min(1.0, p_gain_max / Pc[f, 6, 6]))
-                for c in range(7):
-                    Pc[f, 6, c] *= fac
-                for r in range(7):
-                    Pc[f, r, 6] *= fac
-
-
-@_jit
-def _pairwise_sum(a, lo, n, st):
-    """``_kernel.pairwise_sum`` with its stacks in ``st`` (4 × PW_CAP floats) instead of new arrays.
-
-    numpy's pairwise order: blocks of ≤ 128 with 8 accumulators; a longer run is split in two
-    halves, the first a multiple of 8, left summed first.
-    """
-    if n <= 128:
-        return _pairwise_block(a, lo, n)
-    st_lo = st[0:PW_CAP]
-    st_n = st[PW_CAP:2 * PW_CAP]
-    st_combine = st[2 * PW_CAP:3 * PW_CAP]
-    vals = st[3 * PW_CAP:4 * PW_CAP]
-    nv = 0
-    st_lo[0] = lo
-    st_n[0] = n
-    st_combine[0] = 0.0
-    top = 1
-    while top > 0:
-        top -= 1
-        lo_ = int(st_lo[top])
-        n_ = int(st_n[top])
-        if st_combine[top] != 0.0:
-            nv -= 1
-            vals[nv - 1] = vals[nv - 1] + vals[nv]
-        elif n_ <= 128:
-            vals[nv] = _pairwise_block(a, lo_, n_)
-            nv += 1
-        else:
-            n2 = n_ // 2
-            n2 -= n2 % 8
-            st_combine[top] = 1.0
-            st_lo[top + 1] = lo_ + n2
-            st_n[top + 1] = n_ - n2
-            st_combine[top + 1] = 0.0
-            st_lo[top + 2] = lo_
-            st_n[top + 2] = n2
-            st_combine[top + 2] = 0.0
-            top += 3
-    return vals[0]
+    filter_step_into(
+        x, S[S_COV:S_COV + 49 * nu].reshape((nu, 7, 7)), S[0:1].reshape((1, 1, 1)), False,
+        S[S_NIS:S_NIS + nu], S[S_NIS_LOGDET:S_NIS_LOGDET + nu], S[W_TM:W_TM + nu],
+        S[W_TN:W_TN + nu], S[S_BASE:S_BASE + nu], z, S[W_ADRAG:W_ADRAG + 3], use_drag, clamp,
+        P[P_CBASE:P_CBASE + 6 * nu].reshape((6, nu)), P[P_GSTACK:P_GSTACK + 81].reshape((3, 27)),
+        P[P_A0:P_A0 + 9].reshape((3, 3)), P[P_A0S:P_A0S + 9].reshape((3, 3)), P[P_SQS],
+        P[P_QMAT:P_QMAT + 49].reshape((7, 7)), P[P_RMAT:P_RMAT + 36].reshape((6, 6)), P[P_Q2],
+        P[P_GAIN_LO], P[P_GAIN_HI], P[P_PGAIN_MAX], S[W_FILTER:W_FILTER + filter_work_size(nu)],
+    )
 
 
 @_jit
@@ -852,7 +608,7 @@ def _decision_accumulate(P, S, nu, use_observable):
         if j == N - 1:  # exact re-sum once per window, numpy's summation order
             st = S[W_PW:W_PW + 4 * PW_CAP]
             for i in range(nu):
-                win_sum[i] = _pairwise_sum(buf, i * N, N, st)
+                win_sum[i] = pairwise_sum_into(buf, i * N, N, st)
         n_delta2 = P[P_N_DELTA2]
         for i in range(nu):
             c = win_sum[i] < n_delta2

@@ -450,21 +450,7 @@ def pack_channel(ch: smc.SlidingChannel, P: np.ndarray, o: int, key: str) -> Non
 
 def pack_cascade(ctrl: smc.CascadeBase, P: np.ndarray) -> None:
     """The :class:`CascadeBase` constants and the six channels into ``P[0:CASCADE_N]``."""
-    mode = DERIV_CODES.get(ctrl.attitude_derivative)
-    if mode is None:
-        raise ConfigError(f"unknown attitude_derivative {ctrl.attitude_derivative!r}",
-                          key="attitude_derivative")
-    for o, name in ((K_MASS, "mass"), (K_G, "g"), (K_IXX, "Ixx"), (K_IYY, "Iyy"),
-                    (K_IZZ, "Izz"), (K_A1, "a1"), (K_A2, "a2"), (K_A3, "a3"),
-                    (K_TAN_TILT, "tan_tilt"), (K_AZ_MIN, "az_min"), (K_FZ_MAX, "fz_max")):
-        put(P, o, getattr(ctrl, name), name)
-    for j in range(3):
-        put(P, K_TAU_LO + j, ctrl.tau_lo[j], "tau_lo")
-        put(P, K_TAU_HI + j, ctrl.tau_hi[j], "tau_hi")
-    put(P, K_DERIV, mode, "attitude_derivative")
-    for j, d in enumerate(_filters(ctrl)):
-        put(P, K_FD + 2 * j, d.a, "deriv_tau")
-        put(P, K_FD + 2 * j + 1, d.b, "deriv_tau")
+    pack_cascade_constants(ctrl, P)
     channels = ctrl.channels  # type: ignore[attr-defined]
     if len(channels) != 6:
         raise ConfigError(f"expected 6 channels, got {len(channels)}", key="channels")
@@ -483,8 +469,8 @@ def pack_filters(ctrl: smc.CascadeBase, S: np.ndarray) -> None:
 
 
 def pack_cascade_constants(ctrl: smc.CascadeBase, P: np.ndarray) -> None:
-    """The :class:`CascadeBase` constants (no channels) into ``P[0:K_CH]``: what
-    :func:`pack_cascade` writes before the channel blocks, for cascades whose channels are not
+    """The :class:`CascadeBase` constants (no channels) into ``P[0:K_CH]``: the first part of
+    :func:`pack_cascade`, and all of it for cascades whose channels are not
     :class:`SlidingChannel` blocks."""
     mode = DERIV_CODES.get(ctrl.attitude_derivative)
     if mode is None:

@@ -62,6 +62,8 @@ from controllers.compiled.layout import (
     M_POS,
     M_VEL,
     O_CMD,
+    O_RPY,
+    O_TEL,
     R_YAW_ACC,
     R_YAW_RATE,
 )
@@ -334,6 +336,21 @@ def attitude_reference(
         ddphi = 0.0
         ddth = 0.0
     return dphi, dth, ref[R_YAW_RATE], ddphi, ddth, ref[R_YAW_ACC]
+
+
+@njit(cache=True)
+def write_surfaces(out: np.ndarray, sx: float, sy: float, sz: float, sphi: float, sth: float,
+                   spsi: float, phi_d: float, th_d: float, psi_d: float) -> None:
+    """The six sliding variables (telemetry 0–5 of every SMC here) and the desired attitude."""
+    out[O_TEL] = sx
+    out[O_TEL + 1] = sy
+    out[O_TEL + 2] = sz
+    out[O_TEL + 3] = sphi
+    out[O_TEL + 4] = sth
+    out[O_TEL + 5] = spsi
+    out[O_RPY] = phi_d
+    out[O_RPY + 1] = th_d
+    out[O_RPY + 2] = psi_d
 
 
 @njit(cache=True)

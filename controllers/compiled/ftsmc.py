@@ -50,8 +50,9 @@ from controllers.compiled._smc import (
     put,
     sensed_state,
     wrap,
+    write_surfaces,
 )
-from controllers.compiled.layout import O_RPY, O_TEL, R_ACC, R_POS, R_VEL, R_YAW
+from controllers.compiled.layout import R_ACC, R_POS, R_VEL, R_YAW
 from controllers.ftsmc import FTSMC
 from uav_mj.errors import ConfigError
 
@@ -101,13 +102,5 @@ def step(P: np.ndarray, S: np.ndarray, meas: np.ndarray, ref: np.ndarray, aux: n
                           1.0 / P[K_IYY], P[F_D + 4], 0.0, 0.0)
     tz, spsi = channel_law(P, K_CPSI, wrap(psi - psi_d), dpsi - dpsi_d, ddpsi_d,
                            P[K_A3] * dphi * dth, 1.0 / P[K_IZZ], P[F_D + 5], 0.0, 0.0)
-    out[O_TEL] = sx
-    out[O_TEL + 1] = sy
-    out[O_TEL + 2] = sz
-    out[O_TEL + 3] = sphi
-    out[O_TEL + 4] = sth
-    out[O_TEL + 5] = spsi
-    out[O_RPY] = phi_d
-    out[O_RPY + 1] = th_d
-    out[O_RPY + 2] = psi_d
+    write_surfaces(out, sx, sy, sz, sphi, sth, spsi, phi_d, th_d, psi_d)
     clip_wrench(P, UF, tx, ty, tz, out)

@@ -67,6 +67,7 @@ from controllers.compiled._smc import (
     sensed_state,
     unpack_filters,
     wrap,
+    write_surfaces,
 )
 from controllers.compiled.layout import O_CMD, O_RPY, O_TEL, R_ACC, R_POS, R_VEL, R_YAW
 from controllers.nftsmc import NFTSMC, LinearESO
@@ -238,12 +239,4 @@ def step(P: np.ndarray, S: np.ndarray, meas: np.ndarray, ref: np.ndarray, aux: n
     out[O_TEL + 9] = _eso_update(P, S, 3, phi, f0phi + tx / Ixx)
     out[O_TEL + 10] = _eso_update(P, S, 4, th, f0th + ty / Iyy)
     out[O_TEL + 11] = _eso_update(P, S, 5, psi, f0psi + tz / Izz)
-    out[O_TEL] = sx
-    out[O_TEL + 1] = sy
-    out[O_TEL + 2] = sz
-    out[O_TEL + 3] = sphi
-    out[O_TEL + 4] = sth
-    out[O_TEL + 5] = spsi
-    out[O_RPY] = phi_d
-    out[O_RPY + 1] = th_d
-    out[O_RPY + 2] = psi_d
+    write_surfaces(out, sx, sy, sz, sphi, sth, spsi, phi_d, th_d, psi_d)

@@ -76,6 +76,7 @@ from controllers.compiled._smc import (
     sensed_state,
     unpack_filters,
     wrap,
+    write_surfaces,
 )
 from controllers.compiled.layout import O_CMD, O_RPY, O_TEL, R_ACC, R_POS, R_VEL, R_YAW
 from controllers.rbf_smc import RBFSMC, RBFNet
@@ -266,18 +267,10 @@ def step(P: np.ndarray, S: np.ndarray, meas: np.ndarray, ref: np.ndarray, aux: n
         _adapt(P, S, 4, sth)
     if out[O_CMD + 3] == tz:
         _adapt(P, S, 5, spsi)
-    out[O_TEL] = sx
-    out[O_TEL + 1] = sy
-    out[O_TEL + 2] = sz
-    out[O_TEL + 3] = sphi
-    out[O_TEL + 4] = sth
-    out[O_TEL + 5] = spsi
+    write_surfaces(out, sx, sy, sz, sphi, sth, spsi, phi_d, th_d, psi_d)
     out[O_TEL + 6] = fh0
     out[O_TEL + 7] = fh1
     out[O_TEL + 8] = fh2
     out[O_TEL + 9] = fh3
     out[O_TEL + 10] = fh4
     out[O_TEL + 11] = fh5
-    out[O_RPY] = phi_d
-    out[O_RPY + 1] = th_d
-    out[O_RPY + 2] = psi_d

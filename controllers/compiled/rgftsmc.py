@@ -71,6 +71,7 @@ from controllers.compiled._smc import (
     pymin,
     sensed_state,
     wrap,
+    write_surfaces,
 )
 from controllers.compiled.layout import (
     A_DIAG,
@@ -79,7 +80,6 @@ from controllers.compiled.layout import (
     A_OR_DIST,
     A_OR_GAIN,
     NU_MAX,
-    O_RPY,
     O_TEL,
     R_ACC,
     R_POS,
@@ -230,17 +230,9 @@ def step(P: np.ndarray, S: np.ndarray, meas: np.ndarray, ref: np.ndarray, aux: n
                           F2)
     tz, spsi = channel_law(P, K_CPSI, wrap(psi - psi_d), dpsi - dpsi_d, ddpsi_d, f_psi,
                            1.0 / Izz, D3, rho3, F3)
-    out[O_TEL] = sx
-    out[O_TEL + 1] = sy
-    out[O_TEL + 2] = sz
-    out[O_TEL + 3] = sphi
-    out[O_TEL + 4] = sth
-    out[O_TEL + 5] = spsi
+    write_surfaces(out, sx, sy, sz, sphi, sth, spsi, phi_d, th_d, psi_d)
     out[O_TEL + 6] = rho0
     out[O_TEL + 7] = rho1
     out[O_TEL + 8] = rho2
     out[O_TEL + 9] = rho3
-    out[O_RPY] = phi_d
-    out[O_RPY + 1] = th_d
-    out[O_RPY + 2] = psi_d
     clip_wrench(P, u1, tx, ty, tz, out)

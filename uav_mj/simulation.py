@@ -239,6 +239,10 @@ class Simulation:
         self._u = np.zeros(p.nu)
         self._step = 0
         self._j = 0
+        self._fast: Any = None
+        self.backend = "python"  #: the control callback this flight runs: python or compiled
+        if sc.sim.backend == "python":
+            return  # the compiled path is not even imported
         from uav_mj import fastpath
 
         try:
@@ -254,9 +258,8 @@ class Simulation:
                 f"sim.backend = 'compiled' is not possible: {why_not}", source=src,
                 key="sim.backend",
             )
-        #: "python" or "compiled": the control callback this flight runs
-        self.backend = "compiled" if sc.sim.backend != "python" and why_not is None else "python"
-        self._fast: Any = None
+        if why_not is None:
+            self.backend = "compiled"
 
     @property
     def diagnosis(self) -> Diagnosis | None:

@@ -125,7 +125,7 @@ def diag_fn(nu: int) -> Callable[[int, float], Diagnosis | None]:
     return diag
 
 
-def setup(cls: type, airframe: str, knowledge: str = "none", **gains) -> tuple[object, dict]:
+def build(cls: type, airframe: str, knowledge: str = "none", **gains) -> tuple[object, dict]:
     """A reset controller and the knowledge inputs (oracle, diagnosis) of its mode."""
     nu = nominal(airframe).nu
     orc = oracle_fn(nu) if knowledge == "oracle" else None
@@ -296,7 +296,7 @@ def assert_coverage(ctrl, res: dict) -> None:
 @pytest.mark.parametrize("switching", ["sgn", "sat", "theta"])
 def test_nftsmc_equals_python(airframe, deriv, switching):
     knowledge = KNOWLEDGE[(DERIVS.index(deriv) + AIRFRAMES.index(airframe)) % 4]
-    ctrl, extra = setup(NFTSMC, airframe, knowledge, switching=switching,
+    ctrl, extra = build(NFTSMC, airframe, knowledge, switching=switching,
                         attitude_derivative=deriv)
     what = f"nftsmc {airframe} {switching} {deriv} {knowledge}"
     res = fly(ctrl, k_nft, seed=seed_of(airframe, deriv, switching), **extra)
@@ -318,7 +318,7 @@ NFT_PER_AXIS = {
 
 @pytest.mark.parametrize("airframe", AIRFRAMES)
 def test_nftsmc_per_axis_gains(airframe):
-    ctrl, extra = setup(NFTSMC, airframe, "oracle", **NFT_PER_AXIS)
+    ctrl, extra = build(NFTSMC, airframe, "oracle", **NFT_PER_AXIS)
     res = fly(ctrl, k_nft, seed=17, **extra)
     assert_flown_equal(ctrl, k_nft, res, f"nftsmc per-axis {airframe}")
     assert_coverage(ctrl, res)
@@ -326,7 +326,7 @@ def test_nftsmc_per_axis_gains(airframe):
 
 def test_nt_surface_bit_equal():
     """The NFTSM block at the singular points e = 0, ė = 0, subnormals, and far out."""
-    ctrl, _ = setup(NFTSMC, "wrench_quad", **NFT_PER_AXIS)
+    ctrl, _ = build(NFTSMC, "wrench_quad", **NFT_PER_AXIS)
     P, _ = k_nft.pack(ctrl)
     rng = np.random.default_rng(4)
     vals = np.r_[0.0, -0.0, 5e-324, -5e-324, 1e-300, -1e-300, 1e-8, -1e-3, 1.0, -7.0, 1e3,
@@ -348,7 +348,7 @@ def test_nt_surface_bit_equal():
 @pytest.mark.parametrize("deriv", DERIVS)
 def test_rbf_smc_equals_python(airframe, deriv):
     knowledge = KNOWLEDGE[(DERIVS.index(deriv) + 2 * AIRFRAMES.index(airframe)) % 4]
-    ctrl, extra = setup(RBFSMC, airframe, knowledge, attitude_derivative=deriv)
+    ctrl, extra = build(RBFSMC, airframe, knowledge, attitude_derivative=deriv)
     what = f"rbf_smc {airframe} {deriv} {knowledge}"
     res = fly(ctrl, k_rbf, seed=seed_of("rbf", airframe, deriv), **extra)
     assert_flown_equal(ctrl, k_rbf, res, what)
@@ -375,7 +375,7 @@ RBF_VARIANTS = {
 @pytest.mark.parametrize("airframe", AIRFRAMES)
 @pytest.mark.parametrize("variant", list(RBF_VARIANTS))
 def test_rbf_smc_variants(airframe, variant):
-    ctrl, extra = setup(RBFSMC, airframe, **RBF_VARIANTS[variant])
+    ctrl, extra = build(RBFSMC, airframe, **RBF_VARIANTS[variant])
     res = fly(ctrl, k_rbf, seed=seed_of("rbf", variant), n=1000, **extra)
     assert_flown_equal(ctrl, k_rbf, res, f"rbf_smc {variant} {airframe}")
     assert len(res["S"]) == k_rbf.s_size(len(ctrl.nets[0].w))
@@ -393,7 +393,7 @@ def test_reset_and_hand_over(name):
     """pack after reset = pack of a fresh controller, and flies like one; pack in mid-flight
     captures the state (the kernel continues seamlessly)."""
     cls, km, gains = KERNELS[name]
-    make = lambda: setup(cls, "pixhawk_quad", **gains)[0]  # noqa: E731
+    make = lambda: build(cls, "pixhawk_quad", **gains)[0]  # noqa: E731
     used, fresh = make(), make()
     P0, S0 = km.pack(fresh)
     assert not S0.any(), "reset state: all zero, nothing started"
@@ -416,7 +416,7 @@ def test_unpack_continues_with_python(name):
     """The kernel flies 800 steps alone; unpack into a reset controller; Python then continues
     exactly as the kernel does, and as a Python-only flight of the whole stream does."""
     cls, km, gains = KERNELS[name]
-    make = lambda: setup(cls, "wrench_quad", **gains)[0]  # noqa: E731
+    make = lambda: build(cls, "wrench_quad", **gains)[0]  # noqa: E731
     ref = fly(make(), None, seed=9, n=1600)["py"]
     ctrl = make()
     P, S = km.pack(ctrl)
@@ -437,8 +437,8 @@ def test_unpack_continues_with_python(name):
 
 
 def test_pack_refuses_what_it_cannot_mirror():
-    nft, _ = setup(NFTSMC, "pixhawk_quad")
-    rbf, _ = setup(RBFSMC, "pixhawk_quad")
+    nft, _ = build(NFTSMC, "pixhawk_quad")
+    rbf, _ = build(RBFSMC, "pixhawk_quad")
     with pytest.raises(ConfigError):
         k_nft.pack(rbf)
     with pytest.raises(ConfigError):
@@ -452,7 +452,7 @@ def test_pack_refuses_what_it_cannot_mirror():
         lambda c: setattr(c, "kw", (0.0, 0.0)),
         lambda c: setattr(c, "attitude_derivative", "exact"),
     ):
-        c, _ = setup(NFTSMC, "pixhawk_quad")
+        c, _ = build(NFTSMC, "pixhawk_quad")
         mutate(c)
         with pytest.raises(ConfigError):
             k_nft.pack(c)
@@ -464,7 +464,7 @@ def test_pack_refuses_what_it_cannot_mirror():
         lambda c: setattr(c, "channels", (*c.channels[:5], nft.channels[5])),
         lambda c: setattr(c.channels[2], "sw", lambda s: s),
     ):
-        c, _ = setup(RBFSMC, "pixhawk_quad")
+        c, _ = build(RBFSMC, "pixhawk_quad")
         mutate(c)
         with pytest.raises(ConfigError):
             k_rbf.pack(c)

@@ -382,3 +382,30 @@ def test_a_prime_number_of_steps_still_flies_in_long_chunks():
     finally:
         fastpath.mujoco.mj_step = real
     assert res.physics_steps == 5003 and len(calls) == -(-5003 // sim._fast.chunk_limit)
+
+
+def test_the_installed_mujoco_has_a_checked_struct_layout():
+    """CI's MuJoCo (locked and newest-in-range) must be a release line the table knows: else
+    the compiled path, which every other test here exercises, would silently not be flown."""
+    from uav_mj import _native
+
+    d = Simulation(make_scenario("pixhawk_quad", sim={"backend": "python"})).data
+    assert _native.layout_problem(d) is None
+    major, minor, _ = _native.mujoco_release()
+    assert _native.time_address(d) - int(d._address) == _native.KNOWN_LAYOUTS[(major, minor)]
+
+
+@pytest.mark.parametrize("table", ["unknown release", "moved field"])
+def test_an_unchecked_mujoco_layout_flies_python_and_says_so(monkeypatch, table):
+    from uav_mj import _native
+
+    major, minor, _ = _native.mujoco_release()
+    known = {} if table == "unknown release" else {(major, minor): 8}
+    monkeypatch.setattr(_native, "KNOWN_LAYOUTS", known)
+    with pytest.warns(RuntimeWarning, match=r"MuJoCo \d+\.\d+\.\d+.*flying the Python callback"):
+        sim = Simulation(make_scenario("pixhawk_quad"))
+    assert sim.backend == "python"
+    res = sim.run()
+    assert res.trace["t"][-1] > 0.0 and np.all(np.isfinite(res.trace["pos_w"]))
+    with pytest.raises(ConfigError, match=r"sim\.backend.*MuJoCo \d+\.\d+"):
+        Simulation(make_scenario("pixhawk_quad", sim={"backend": "compiled"}))

@@ -70,7 +70,53 @@ def address(a: np.ndarray) -> int:
     return int(a.ctypes.data)
 
 
+#: What the compiled callback assumes about MuJoCo's C structs, per release line it was checked
+#: on: the byte offset of ``mjData.time`` (which the bindings expose as a value, not an array)
+#: and that ``mjWarningStat`` is ``{int lastinfo; int number;}`` (the callback reads
+#: ``warning[i].number`` with a stride of two int32). The offset moves between minors (4.0: 160648,
+#: 4.1: 160656), so a release line not listed here is not flown by the compiled callback: the
+#: flight says so in one line and runs the Python callback. Adding a line: run
+#: ``python -m uav_mj._native``, which prints the offsets it finds, and check the struct in
+#: ``mjdata.h`` of that release.
+KNOWN_LAYOUTS: dict[tuple[int, int], int] = {
+    (4, 0): 160648,
+    (4, 1): 160656,
+}
+
 _TIME_OFFSET: int | None = None
+
+
+def mujoco_release() -> tuple[int, int, int]:
+    """(major, minor, patch) of the MuJoCo library that is loaded (not the wheel's metadata)."""
+    v = int(mujoco.mj_version())  # e.g. 4001000 for 4.1.0
+    return v // 1_000_000, (v // 1_000) % 1_000, v % 1_000
+
+
+def layout_problem(d: mujoco.MjData) -> str | None:
+    """Why the compiled callback must not read this MuJoCo's structs (None: it may).
+
+    Checks the release line against :data:`KNOWN_LAYOUTS`, then checks the layout itself: the
+    warning counters' stride and order, and that the search of :func:`time_address` finds
+    ``time`` where the table says. Nothing here reads outside ``d``'s header.
+    """
+    major, minor, patch = mujoco_release()
+    known = KNOWN_LAYOUTS.get((major, minor))
+    if known is None:
+        lines = ", ".join(f"{a}.{b}" for a, b in KNOWN_LAYOUTS)
+        return (f"MuJoCo {major}.{minor}.{patch} is not a release whose mjData layout the "
+                f"compiled callback was checked on ({lines})")
+    wn, wl = d.warning.number, d.warning.lastinfo
+    if wn.strides != (8,) or int(wn.ctypes.data) - int(wl.ctypes.data) != 4:
+        return (f"MuJoCo {major}.{minor}.{patch}: mjWarningStat is not {{int lastinfo; int "
+                "number;}}, which the compiled callback reads")
+    try:
+        found = time_address(d) - int(d._address)
+    except RuntimeError as exc:
+        return f"MuJoCo {major}.{minor}.{patch}: {exc}"
+    if found != known:
+        return (f"MuJoCo {major}.{minor}.{patch}: mjData.time found at byte {found}, not at "
+                f"{known} as for the {major}.{minor} line")
+    return None
 
 
 def time_address(d: mujoco.MjData) -> int:
@@ -80,6 +126,8 @@ def time_address(d: mujoco.MjData) -> int:
     struct is found once per process: write a sentinel into ``d.time`` and look for it among the
     struct's leading words, which end at the ``qpos`` pointer (a field declared after ``time``
     in ``mjdata.h``). The search never reads past that pointer, so it stays inside the struct.
+    :func:`layout_problem` checks the offset against :data:`KNOWN_LAYOUTS` before any flight
+    uses it.
     """
     global _TIME_OFFSET
     base = int(d._address)
@@ -108,3 +156,11 @@ def time_address(d: mujoco.MjData) -> int:
         finally:
             d.time = saved
     return base + _TIME_OFFSET
+
+
+if __name__ == "__main__":  # prints what KNOWN_LAYOUTS needs for the installed MuJoCo
+    _m = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><body><freejoint/><geom size='.1'/></body></worldbody></mujoco>")
+    _d = mujoco.MjData(_m)
+    print(f"MuJoCo {'.'.join(map(str, mujoco_release()))}: mjData.time at byte "
+          f"{time_address(_d) - int(_d._address)}; check: {layout_problem(_d) or 'known layout'}")

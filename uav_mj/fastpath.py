@@ -48,7 +48,16 @@ import numpy as np
 from numba import carray, cfunc, njit, types
 
 from controllers.compiled import layout as lay
-from uav_mj._native import SLOT_SYMBOL, address, ptr_f64, ptr_i8, ptr_i32, ptr_i64, time_address
+from uav_mj._native import (
+    SLOT_SYMBOL,
+    address,
+    layout_problem,
+    ptr_f64,
+    ptr_i8,
+    ptr_i32,
+    ptr_i64,
+    time_address,
+)
 from uav_mj.errors import ConfigError
 from uav_mj.profiles import Constant, Ramp, Sine, Step
 
@@ -956,8 +965,16 @@ def _importable_kernel(obj: Any, what: str) -> Any | None:
 def unavailable_reason(sim: Any) -> str | None:
     """Why ``sim`` cannot fly the compiled path (None: it can).
 
-    Raises :class:`KernelImportError` when a class names a kernel that does not import.
+    Raises :class:`KernelImportError` when a class names a kernel that does not import. A MuJoCo
+    whose struct layout the callback was not checked on is a reason too, and under
+    ``sim.backend = "auto"`` it is said (one warning) rather than silently flown in Python.
     """
+    problem = layout_problem(sim.data)
+    if problem is not None:
+        if sim.sc.sim.backend == "auto":
+            warnings.warn(f"{problem}; flying the Python callback", RuntimeWarning,
+                          stacklevel=3)
+        return problem
     c = sim.controller
     if _importable_kernel(c, "controller") is None:
         return f"controller {c.name!r} has no compiled kernel (class attribute 'kernel')"

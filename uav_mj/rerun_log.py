@@ -206,7 +206,7 @@ def default_blueprint(res: FlightResult, *, video: bool = False) -> rrb.Blueprin
             right,
             column_shares=[4, 3, 3],
         ),
-        rrb.TimePanel(expanded=True),
+        rrb.TimePanel(state="expanded"),
         collapse_panels=False,
     )
 

@@ -50,8 +50,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from controllers.base import ControllerContext
 from controllers.reconfig import ReconfigAllocator
+from uav_mj.control.controller import ControllerContext
 from uav_mj.errors import ConfigError
 from uav_mj.types import Diagnosis, Measurement, ReferenceSample
 

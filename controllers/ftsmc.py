@@ -26,7 +26,6 @@ from typing import Literal
 
 import numpy as np
 
-from controllers.base import ControllerContext
 from controllers.smc import (
     CascadeBase,
     SlidingChannel,
@@ -37,6 +36,7 @@ from controllers.smc import (
     wrap,
 )
 from uav_mj.config import rng
+from uav_mj.control.controller import ControllerContext
 from uav_mj.errors import ConfigError
 from uav_mj.types import Diagnosis, Measurement, ReferenceSample
 

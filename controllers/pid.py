@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controllers.base import ControllerContext
 from uav_mj.config import rng
+from uav_mj.control.controller import ControllerContext
 from uav_mj.types import Diagnosis, Measurement, ReferenceSample
 
 

@@ -1,24 +1,17 @@
-"""Template: copy this file to add your own controller (then add one line to registry.py).
+"""Template: copy this file to write your own controller; it flies compiled as it is.
 
-    cp controllers/template.py controllers/my_law.py
-    # registry.py: CONTROLLERS["my_law"] = "controllers.my_law:MyController"
-    # scenario:    [controller] name = "my_law"   [controller.gains] kp = 3.0
+    cp controllers/template.py my_law.py      # anywhere on sys.path, or in your own package
+    # scenario: [controller] name = "my_law:TemplateController"   [controller.gains] kp_z = 3.0
+    # or register a name: [project.entry-points."uav_mj.controllers"] my_law = "my_law:..."
 
-What you get and what you may use:
-
-* ``ctx.params`` — frozen :class:`~uav_mj.params.NominalParams` (mass, inertia, allocation
-  ``B4``, actuator limits, drag): the nominal vehicle, never the live model.
-* ``ctx.dt`` — your period (``controller.rate_hz``), ``ctx.knowledge`` and, only in
-  ``oracle`` mode, ``ctx.oracle(t)`` (fault truth, for idealised studies).
-* ``compute(t, meas, ref, diag)`` — ``meas`` are the noisy sensors (``pos_w``, ``vel_w``,
-  ``quat_wxyz``, ``euler_rpy``, ``omega_b``, ``acc_b``), ``ref`` the reference with analytic
-  derivatives, ``diag`` the observer bank's diagnosis (or ``None``). ``meas`` is reused every
-  step: copy what you keep.
-
-Return ``[Fz, τx, τy, τz]`` (N, N·m, body axes) with ``output = "wrench"`` and the simulation
-allocates it to the actuators, or the actuator commands yourself with ``output = "actuators"``.
-Per-step code in Python floats (``.tolist()``, ``math``) is several times faster than NumPy on
-3-vectors.
+The law is written once, in ``step``: ``compute`` (the Python callback) and MuJoCo's compiled
+callback both run it. ``step`` reads the arrays of :mod:`uav_mj.control.layout`: ``meas``
+(noisy sensors), ``ref`` (reference and its derivatives), ``aux`` (time; the diagnosis and, in
+``oracle`` mode only, the fault truth), ``P`` (what ``pack`` made: gains, nominal parameters)
+and ``S`` (your state, kept between steps). It writes ``out``: the command
+(``output = "wrench"``: [Fz, τx, τy, τz], N and N·m in body axes; ``"actuators"``: one per
+actuator), the desired attitude and the telemetry. ``NUMBA_DISABLE_JIT=1`` runs it as Python,
+for a debugger. A plain class with its own ``compute`` and no ``kernel`` flies too (in Python).
 """
 
 from __future__ import annotations
@@ -27,10 +20,21 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
-from controllers.base import ControllerContext
 from uav_mj.config import rng
-from uav_mj.types import Diagnosis, Measurement, ReferenceSample
+from uav_mj.control import KernelController
+from uav_mj.control.layout import (
+    M_EULER,
+    M_OMEGA,
+    M_POS,
+    M_VEL,
+    O_CMD,
+    O_RPY,
+    O_TEL,
+    R_POS,
+    R_YAW,
+)
 
 
 @dataclass(frozen=True)
@@ -43,43 +47,35 @@ class TemplateGains:
     kd_att: float = field(default=12.0, metadata=rng(ge=0, doc="1/s"))
 
 
-class TemplateController:
+class TemplateController(KernelController):
     """Altitude PD + attitude PD that holds level: the smallest controller that flies."""
 
     name = "template"
     output = "wrench"
-    #: compiled twin for the fast path (optional: without it the flight runs in Python)
-    kernel = "controllers.compiled.template"
+    kernel = __name__  # this module's pack/step are the law
     Gains = TemplateGains
     telemetry_names = ("e_z",)
 
-    def __init__(self, ctx: ControllerContext, gains: TemplateGains):
-        self.g = gains
-        self.m = ctx.params.mass
-        self.grav = ctx.params.gravity
-        self.I = np.diag(ctx.params.inertia).tolist()
-        self.telemetry = np.zeros(1)
-        self.desired_rpy = np.zeros(3)
-        self._w = np.zeros(4)
 
-    def reset(self) -> None:
-        self.telemetry[:] = 0.0
+def pack(ctrl: TemplateController) -> tuple[np.ndarray, np.ndarray]:
+    """P: 0 kp_z, 1 kd_z, 2 kp_att, 3 kd_att, 4 m, 5 g, 6–8 Ixx, Iyy, Izz. S: none."""
+    g, p = ctrl.g, ctrl.ctx.params
+    P = np.array([g.kp_z, g.kd_z, g.kp_att, g.kd_att, p.mass, p.gravity, *np.diag(p.inertia)])
+    return P, np.zeros(1)
 
-    def compute(
-        self, t: float, meas: Measurement, ref: ReferenceSample, diag: Diagnosis | None
-    ) -> np.ndarray:
-        g = self.g
-        e_z = ref.pos_w[2] - meas.pos_w[2]
-        roll, pitch, yaw = meas.euler_rpy.tolist()
-        p, q, r = meas.omega_b.tolist()
-        fz = self.m * (self.grav + g.kp_z * e_z - g.kd_z * meas.vel_w[2])
-        fz /= max(math.cos(roll) * math.cos(pitch), 0.5)
-        e_yaw = math.atan2(math.sin(ref.yaw - yaw), math.cos(ref.yaw - yaw))
-        w = self._w
-        w[0] = fz
-        w[1] = self.I[0] * (-g.kp_att * roll - g.kd_att * p)
-        w[2] = self.I[1] * (-g.kp_att * pitch - g.kd_att * q)
-        w[3] = self.I[2] * (0.25 * g.kp_att * e_yaw - 0.5 * g.kd_att * r)
-        self.desired_rpy[2] = ref.yaw
-        self.telemetry[0] = e_z
-        return w
+
+@njit(cache=True)
+def step(P, S, meas, ref, aux, out):
+    kp_z, kd_z, kp_att, kd_att = P[0], P[1], P[2], P[3]
+    e_z = ref[R_POS + 2] - meas[M_POS + 2]
+    roll, pitch, yaw = meas[M_EULER], meas[M_EULER + 1], meas[M_EULER + 2]
+    p, q, r = meas[M_OMEGA], meas[M_OMEGA + 1], meas[M_OMEGA + 2]
+    fz = P[4] * (P[5] + kp_z * e_z - kd_z * meas[M_VEL + 2])
+    fz /= max(math.cos(roll) * math.cos(pitch), 0.5)  # keep the vertical thrust when tilted
+    e_yaw = math.atan2(math.sin(ref[R_YAW] - yaw), math.cos(ref[R_YAW] - yaw))
+    out[O_CMD] = fz
+    out[O_CMD + 1] = P[6] * (-kp_att * roll - kd_att * p)
+    out[O_CMD + 2] = P[7] * (-kp_att * pitch - kd_att * q)
+    out[O_CMD + 3] = P[8] * (0.25 * kp_att * e_yaw - 0.5 * kd_att * r)
+    out[O_RPY + 2] = ref[R_YAW]
+    out[O_TEL] = e_z

@@ -33,9 +33,9 @@ from numba import njit
 
 from controllers.observers import compiled_bank as cb
 from controllers.observers.ekf_bank import EKFBank, EKFBankGains
-from controllers.registry import observer_class
 from uav_mj.allocation import PseudoInverseAllocator
 from uav_mj.config import parse
+from uav_mj.control.registry import observer_class
 from uav_mj.params import NominalParams
 from uav_mj.rotations import rpy_to_quat
 from uav_mj.scenario import load_scenario
@@ -60,7 +60,7 @@ class Inputs:
     gains: EKFBankGains
     dt: float
     t: np.ndarray  # (n,)
-    meas: np.ndarray  # (n, 19), layout controllers/compiled/layout.py
+    meas: np.ndarray  # (n, 19), layout uav_mj/control/layout.py
     u: np.ndarray  # (n, nu): the commands applied since the previous step
     events: list
     est_gain: np.ndarray  # (n, nu), the flight's own diagnosis

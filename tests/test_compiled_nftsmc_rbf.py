@@ -2,7 +2,7 @@
 
 ``controllers/compiled/nftsmc.py`` and ``rbf_smc.py`` re-write ``NFTSMC.compute`` (NFTSM laws
 and six linear ESOs) and ``RBFSMC.compute`` (SMC with six adaptive RBF networks) as numba
-kernels on the array layouts of ``controllers/compiled/layout.py``. The Python classes are the
+kernels on the array layouts of ``uav_mj/control/layout.py``. The Python classes are the
 reference: both run side by side, as in ``tests/test_compiled_smc.py``, on the nominal
 parameters of ``pixhawk_quad`` (rotor) and ``wrench_quad`` (channel actuators), over 2000-step
 synthetic streams whose error amplitude cycles through tiny, exactly zero, moderate, large
@@ -32,11 +32,14 @@ import pytest
 pytest.importorskip("numba")
 pytest.importorskip("mujoco")
 
-from controllers.base import ControllerContext
 from controllers.compiled import _smc
 from controllers.compiled import nftsmc as k_nft
 from controllers.compiled import rbf_smc as k_rbf
-from controllers.compiled.layout import (
+from controllers.nftsmc import NFTSMC
+from controllers.rbf_smc import RBFSMC
+from tests.conftest import make_scenario
+from uav_mj.control.controller import ControllerContext
+from uav_mj.control.layout import (
     A_CLASS,
     A_DIAG,
     A_EST_GAIN,
@@ -65,9 +68,6 @@ from controllers.compiled.layout import (
     R_YAW_RATE,
     REF_N,
 )
-from controllers.nftsmc import NFTSMC
-from controllers.rbf_smc import RBFSMC
-from tests.conftest import make_scenario
 from uav_mj.errors import ConfigError
 from uav_mj.params import NominalParams
 from uav_mj.rotations import rpy_to_quat

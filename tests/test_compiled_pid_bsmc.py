@@ -2,7 +2,7 @@
 
 ``controllers/compiled/pid.py`` and ``controllers/compiled/backstepping.py`` re-write
 ``CascadedPID.compute`` and ``BacksteppingSMC.compute`` (with its ``ReconfigAllocator``) as numba
-kernels over the flat arrays of ``controllers/compiled/layout.py``. Here both run side by side on
+kernels over the flat arrays of ``uav_mj/control/layout.py``. Here both run side by side on
 the same long input sequences (open loop: the measurements do not depend on the commands, so the
 comparison is step by step on identical inputs):
 
@@ -40,7 +40,7 @@ from conftest import make_scenario
 
 from controllers.compiled import backstepping as kb
 from controllers.compiled import pid as kp
-from controllers.compiled.layout import (
+from uav_mj.control.layout import (
     A_CLASS,
     A_DIAG,
     A_EST_GAIN,

@@ -2,7 +2,7 @@
 
 ``controllers/compiled/ftsmc.py`` and ``rgftsmc.py`` (building blocks in ``_smc.py``) re-write
 ``FTSMC.compute`` and ``RGFTSMC.compute`` as numba kernels on the array layouts of
-``controllers/compiled/layout.py``. The Python classes are the reference: here both run side by
+``uav_mj/control/layout.py``. The Python classes are the reference: here both run side by
 side, on the nominal parameters MuJoCo derives for ``pixhawk_quad`` (rotor) and ``wrench_quad``
 (channel actuators), over 2000-step synthetic streams around a moving reference whose error
 amplitude cycles through tiny (inside the non-singular regions ε), exactly zero, moderate,
@@ -31,11 +31,14 @@ pytest.importorskip("numba")
 pytest.importorskip("mujoco")
 
 from controllers import smc
-from controllers.base import ControllerContext
 from controllers.compiled import _smc
 from controllers.compiled import ftsmc as k_ftsmc
 from controllers.compiled import rgftsmc as k_rgftsmc
-from controllers.compiled.layout import (
+from controllers.ftsmc import FTSMC, FTSMCGains
+from controllers.rgftsmc import RGFTSMC, RGFTSMCGains
+from tests.conftest import make_scenario
+from uav_mj.control.controller import ControllerContext
+from uav_mj.control.layout import (
     A_CLASS,
     A_DIAG,
     A_EST_GAIN,
@@ -64,9 +67,6 @@ from controllers.compiled.layout import (
     R_YAW_RATE,
     REF_N,
 )
-from controllers.ftsmc import FTSMC, FTSMCGains
-from controllers.rgftsmc import RGFTSMC, RGFTSMCGains
-from tests.conftest import make_scenario
 from uav_mj.errors import ConfigError
 from uav_mj.params import NominalParams
 from uav_mj.rotations import rpy_to_quat

@@ -200,7 +200,7 @@ def test_blow_up_stops_the_compiled_flight_and_keeps_the_log():
 
 
 def test_non_finite_command_is_a_divergence_on_the_compiled_path(monkeypatch):
-    import controllers.compiled.template as kernel
+    import controllers.template as kernel
 
     real_pack = kernel.pack
 
@@ -216,7 +216,7 @@ def test_non_finite_command_is_a_divergence_on_the_compiled_path(monkeypatch):
     assert sim.backend == "compiled"
     assert res.diverged and "non-finite command" in res.divergence
     assert "t = 0.000" in res.divergence
-    assert len(res.trace["t"]) == 0
+    assert len(res.trace["t"]) == 1  # the first sample, the initial state, is always kept
     assert mujoco.get_mjcb_control() is None
 
 
@@ -298,15 +298,15 @@ def test_observer_bank_flies_compiled_with_the_same_diagnosis_and_events(repo):
 
 
 def test_a_kernel_that_does_not_import_is_reported(monkeypatch):
-    from controllers.template import TemplateController
+    from controllers.pid import CascadedPID
 
-    monkeypatch.setattr(TemplateController, "kernel", "controllers.compiled.no_such_kernel")
+    monkeypatch.setattr(CascadedPID, "kernel", "controllers.compiled.no_such_kernel")
+    pid = {"name": "pid"}
     with pytest.warns(RuntimeWarning, match="no_such_kernel.*cannot be imported"):
-        sim = Simulation(make_scenario("pixhawk_quad", controller=TEMPLATE))
+        sim = Simulation(make_scenario("pixhawk_quad", controller=pid))
     assert sim.backend == "python"
     with pytest.raises(ConfigError, match=r"sim\.backend.*no_such_kernel"):
-        Simulation(make_scenario("pixhawk_quad", controller=TEMPLATE,
-                                 sim={"backend": "compiled"}))
+        Simulation(make_scenario("pixhawk_quad", controller=pid, sim={"backend": "compiled"}))
 
 
 def test_chunks_always_land_on_the_hook_interval():
@@ -330,12 +330,12 @@ def test_an_observer_faster_than_the_controller_gives_the_same_flight(repo):
 def test_the_callback_module_is_generated_cached_and_replaced_when_sources_change(
     monkeypatch, tmp_path
 ):
-    import controllers.compiled.template as kernel
+    import controllers.template as kernel
     from uav_mj import fastpath
 
     monkeypatch.setenv("UAV_MJ_CACHE_DIR", str(tmp_path))
     monkeypatch.setattr(fastpath, "_CALLBACKS", {})
-    prefix = "cb_controllers_compiled_template__none_"
+    prefix = "cb_controllers_template__none_"
     # this process may hold the module from the default cache folder already: import afresh
     import sys
 

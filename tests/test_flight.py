@@ -142,9 +142,10 @@ def test_divergence_stops_the_flight_with_a_message_and_keeps_the_log():
     assert res.diverged, "expected a blow-up"
     assert "t = 0.3" in res.divergence
     n = len(res.trace["t"])
-    # everything up to the blow-up is kept (checks run every 10 control steps)
-    assert 300 <= n <= 312
-    assert np.isfinite(res.trace["pos_w"][:300]).all()
+    # everything up to the blow-up is kept, and nothing after it (checked at every tick)
+    assert 300 <= n <= 302
+    assert np.isfinite(res.trace["pos_w"]).all()
+    assert np.all(np.diff(res.trace["t"]) > 0)
     assert mujoco.get_mjcb_control() is None
 
 

@@ -17,11 +17,11 @@ sys.path.insert(0, str(Path(__file__).parent))
 from test_observer_unit import AnalyticPlant, hex_params, quad_params
 
 from controllers.backstepping import BacksteppingSMC, BacksteppingSMCGains
-from controllers.base import Controller, ControllerContext
-from controllers.observers.base import ObserverBank
 from controllers.observers.ekf_bank import EKFBank, EKFBankGains
 from controllers.reconfig import ReconfigAllocator, stability_criterion
-from controllers.registry import controller_class, observer_class
+from uav_mj.control.controller import Controller, ControllerContext
+from uav_mj.control.observer import ObserverBank
+from uav_mj.control.registry import controller_class, observer_class
 from uav_mj.rotations import rpy_to_quat
 from uav_mj.types import Diagnosis, ReferenceSample
 

@@ -215,9 +215,16 @@ def test_replay_spawns_the_viewer_with_a_display(flown, monkeypatch, tmp_path):
     monkeypatch.setenv("HOME", str(tmp_path))  # where the ffmpeg link for the viewer goes
     monkeypatch.setenv("PATH", "/usr/bin:/bin")
 
+    real_popen = subprocess.Popen
+
     class FakePopen:
-        def __init__(self, args, **kw):
+        """The detached viewer is faked; the recording check before it runs for real."""
+
+        def __new__(cls, args, **kw):
+            if not kw.get("start_new_session"):
+                return real_popen(args, **kw)
             calls.append((args, kw))
+            return super().__new__(cls)
 
     monkeypatch.setenv("DISPLAY", ":0")
     monkeypatch.setattr(subprocess, "Popen", FakePopen)
@@ -233,5 +240,5 @@ def test_replay_missing_recording_is_an_error(tmp_path, capsys):
     with pytest.raises(ReplayError, match=r"no Rerun recording at .*flight\.rrd"):
         recording_path(tmp_path)
     missing = tmp_path / "nope"
-    assert main(["replay", str(missing)]) == 1
+    assert main(["replay", str(missing)]) == 2  # a path the user gave: bad input
     assert f"run folder not found: {missing}" in capsys.readouterr().err

@@ -140,5 +140,11 @@ def test_parse_override():
     assert parse_override("a.b=3") == ("a.b", 3)
     assert parse_override("a=[1, 2]") == ("a", [1, 2])
     assert parse_override("a=hover") == ("a", "hover")
+    assert parse_override("a=[1,\n 2]") == ("a", [1, 2])  # one value over two lines
     with pytest.raises(ConfigError, match="key=value"):
         parse_override("novalue")
+    # a line break must not smuggle in (and silently drop) more keys
+    with pytest.raises(ConfigError, match=r"expected one TOML value; the text also defines b"):
+        parse_override("a=1\nb=5")
+    with pytest.raises(ConfigError, match=r"expected one TOML value, got several lines"):
+        parse_override("a=hover\nb=5")

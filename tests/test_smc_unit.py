@@ -14,7 +14,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from controllers.base import ControllerContext
 from controllers.ftsmc import FTSMC, FTSMCGains
 from controllers.nftsmc import NFTSMC, NFTSMCGains
 from controllers.rbf_smc import RBFSMC, RBFSMCGains
@@ -34,6 +33,7 @@ from controllers.smc import (
     theta,
     thrust_and_attitude,
 )
+from uav_mj.control.controller import ControllerContext
 from uav_mj.errors import ConfigError
 from uav_mj.params import NominalParams
 from uav_mj.rotations import quat_to_rpy
@@ -825,8 +825,8 @@ def test_rgftsmc_knowledge_modes_read_what_the_docstring_says():
 
 
 def test_interface_and_registry():
-    from controllers.base import Controller
-    from controllers.registry import controller_class
+    from uav_mj.control.controller import Controller
+    from uav_mj.control.registry import controller_class
 
     P = make_params("pixhawk")
     for key, cls in [("ftsmc", FTSMC), ("rgftsmc", RGFTSMC), ("nftsmc", NFTSMC),

@@ -14,7 +14,9 @@ in: one JSON line per flight appended (and fsynced) to ``results.jsonl`` by the 
 writer; ``results.parquet`` is rebuilt from it at the end, on Ctrl-C and on ``--resume``. Why a
 journal and not parquet directly: a parquet file is only valid once its footer is written, so it
 cannot be appended to flight by flight, while a line-oriented journal survives a kill at any point
-(a torn last line is dropped on reading). Parquet is what the report and users read: typed
+(a torn last line is dropped on reading, and cut off into ``results.jsonl.torn`` before the next
+append). Every other file is written beside its name and renamed over it (never half a file),
+and pool workers exit when the driver dies. Parquet is what the report and users read: typed
 columns, nulls, one file.
 
 Output folder::
@@ -22,6 +24,7 @@ Output folder::
     OUT/campaign.toml         copy of the campaign file
     OUT/campaign.json         manifest: name, base, flight ids, columns (resume checks it)
     OUT/results.jsonl         journal, one row per finished flight (latest line per id wins)
+    OUT/results.jsonl.torn    bytes cut out of the journal after a crash (only then)
     OUT/results.parquet       the table, one row per flight, ordered by flight index
     OUT/flights/<id>/scenario.toml   every flight, written before the first one starts
     OUT/flights/<id>/...      trace.npz, metrics.json, model.xml with --save-runs; error.txt
@@ -30,6 +33,7 @@ Output folder::
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
 import hashlib
@@ -50,7 +54,7 @@ import types
 import typing
 import zlib
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -59,7 +63,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from uav_mj.config import parse, rng
+from uav_mj.config import one_line, parse, read_text, read_toml, rng
 from uav_mj.errors import ConfigError
 from uav_mj.paths import REPO_ROOT
 from uav_mj.scenario import Scenario, _set_dotted, scenario_from_dict, scenario_to_dict
@@ -476,9 +480,9 @@ def _check_components(sc: Scenario) -> None:
 
     Cached per distinct (airframe, controller, observer) table: a campaign has few of them.
     """
-    from controllers.base import ControllerContext
-    from controllers.registry import controller_class, observer_class
     from uav_mj.config import to_dict
+    from uav_mj.control.controller import ControllerContext
+    from uav_mj.control.registry import controller_class, observer_class
     from uav_mj.params import NominalParams
     from uav_mj.types import FaultBounds
 
@@ -548,10 +552,7 @@ class _Planner:
         head = cf.campaign
         self.name = head.name or path.stem
         self.base = _resolve_base(head.base, path, source)
-        try:
-            self.base_raw = tomllib.loads(self.base.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"not valid TOML: {exc}", source=str(self.base)) from exc
+        self.base_raw = read_toml(self.base, what="base scenario")
 
         # [set], [[variants]], [axes]: (key → origin) for every assignment, checked once here
         self.set_items = _flatten(cf.set)
@@ -916,13 +917,11 @@ def load_campaign(
     """
     path = Path(path)
     src = str(path)
-    if not path.is_file():
-        raise ConfigError(f"campaign file not found: {path}")
-    text = path.read_text()
+    text = read_text(path, what="campaign file")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"not valid TOML: {exc}", source=src) from exc
+        raise ConfigError(f"not valid TOML: {one_line(str(exc))}", source=src) from None
     pl = _Planner(path, data, src)
     plans = pl.assignments()
     if max_flights is not None:
@@ -1095,27 +1094,213 @@ def _jsonable(x: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(x).__name__}")
 
 
-def read_journal(out: str | Path) -> dict[str, dict[str, Any]]:
+# --- crash-safe files -------------------------------------------------------------------------
+#
+# What a crash (SIGKILL, power cut) can leave behind, and why each file is written as it is:
+# the journal is append-only, one complete line per ``write`` and fsynced, so at worst its last
+# line is torn (handled by :func:`_scan_journal` and :func:`_repair_journal`); every other file
+# (table, plan, flight files, report) is written beside its name and renamed over it, so it is
+# always the old file or the new one, never half of one.
+
+#: How a journal row begins (``json.dumps`` of a row whose first key is ``flight_id``): where a
+#: whole row starts inside a line that an older uav-mj glued onto a torn fragment.
+_ROW_START = b'{"flight_id": '
+#: Where the bytes cut out of the journal go (appended, never overwritten): nothing is destroyed.
+TORN = JOURNAL + ".torn"
+#: At most this many notes about bad journal lines per read (then a count).
+_MAX_NOTES = 5
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make a rename in ``folder`` survive a power cut (POSIX; a no-op where it cannot be done)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:  # Windows cannot open a directory
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def _atomic_path(path: Path, *, durable: bool = True) -> Iterator[Path]:
+    """A fresh temporary path beside ``path``, renamed over it when the block ends without error.
+
+    A crash at any moment leaves the old file or the new one, never half of one; an error
+    removes the temporary file. ``durable`` also fsyncs the file and its folder (power cuts, not
+    only killed processes); the per-flight ``scenario.toml`` files skip that (10 000 fsyncs).
+    The name is unique (a report may rebuild the table while the driver does) and created with
+    the usual permissions (``mkstemp`` would make results readable by their owner only).
+    """
+    tmp = path.parent / f".{path.name}.{os.getpid()}.{os.urandom(4).hex()}.tmp"
+    os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+    try:
+        yield tmp
+        if durable:
+            fd = os.open(tmp, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    if durable:
+        _fsync_dir(path.parent)
+
+
+def _atomic_write(path: Path, data: bytes | str, *, durable: bool = True) -> None:
+    """Write ``path`` whole or not at all (see :func:`_atomic_path`)."""
+    with _atomic_path(path, durable=durable) as tmp:
+        tmp.write_bytes(data.encode("utf-8") if isinstance(data, str) else data)
+
+
+def _parse_row(raw: bytes) -> dict[str, Any] | None:
+    """A journal row, or None if ``raw`` is not one (torn, garbage, not UTF-8, no id/index)."""
+    try:
+        row = json.loads(raw)
+    except ValueError:  # JSONDecodeError and UnicodeDecodeError
+        return None
+    if (
+        isinstance(row, dict)
+        and isinstance(row.get("flight_id"), str)
+        and type(row.get("index")) is int
+    ):
+        return row
+    return None
+
+
+@dataclass
+class _JournalScan:
+    """What :func:`_scan_journal` found, line by line."""
+
+    #: (line number, row, the row's bytes without newline), in file order.
+    rows: list[tuple[int, dict[str, Any], bytes]] = field(default_factory=list)
+    #: (line number, the bytes that are not a row, what they are), in file order.
+    bad: list[tuple[int, bytes, str]] = field(default_factory=list)
+    #: Byte length of the journal up to and including its last newline.
+    clean_end: int = 0
+    #: The bytes after the last newline, if any (a crash while the last line was written).
+    tail: bytes = b""
+    #: Its line number (0: the journal ends on a newline).
+    tail_line: int = 0
+    #: Whether ``tail`` is nevertheless a whole row (the crash came between its ``}`` and ``\n``).
+    tail_is_row: bool = False
+
+
+def _scan_journal(data: bytes) -> _JournalScan:
+    """Split journal bytes into complete rows and what is not a row, for a crash at any byte.
+
+    * The bytes after the last newline are the *tail*: a row cut off by a crash while it was
+      written (normal: the driver is killed at any moment), or a whole row if the crash came
+      just before its newline (a JSON object parses only when whole, so this is unambiguous).
+    * An interior line that is not a row cannot come from a crash of this version (a row is one
+      ``write``, undone if it fails): it is reported. If it ends in a whole row (an older uav-mj
+      appended a row onto a torn fragment without a newline), that row is kept.
+    """
+    scan = _JournalScan()
+    end = data.rfind(b"\n") + 1
+    scan.clean_end = end
+    lines = data[:end].split(b"\n")[:-1]
+    scan.tail = data[end:]
+    if scan.tail:
+        lines.append(scan.tail)
+        scan.tail_line = len(lines)
+    for n, raw in enumerate(lines, start=1):
+        if not raw.strip():
+            continue
+        torn = n == scan.tail_line
+        row = _parse_row(raw)
+        if row is not None:
+            scan.rows.append((n, row, raw))
+            scan.tail_is_row = scan.tail_is_row or torn
+            continue
+        k = raw.rfind(_ROW_START, 1)
+        glued = _parse_row(raw[k:]) if k > 0 else None
+        if glued is not None:
+            what = "begins with a torn row (ignored), then a whole row (kept)"
+            scan.bad.append((n, raw[:k], what))
+            scan.rows.append((n, glued, raw[k:]))
+            scan.tail_is_row = scan.tail_is_row or torn
+        elif torn:
+            scan.bad.append((n, raw, "is torn (a crash while it was written): ignored"))
+        else:
+            scan.bad.append((n, raw, "is not a JSON row: ignored"))
+    return scan
+
+
+def read_journal(out: str | Path, *, notes: bool = True) -> dict[str, dict[str, Any]]:
     """Rows of ``results.jsonl`` by flight id (the latest line of an id wins).
 
-    A torn last line (the campaign was killed while writing it) is ignored.
+    Never fails on what a crash leaves: a torn last line, or any line that is not a row, is
+    skipped (its flight counts as not flown, so ``--resume`` flies it again), with a one-line note
+    on stderr naming the file and line unless ``notes`` is false.
     """
     path = Path(out) / JOURNAL
     rows: dict[str, dict[str, Any]] = {}
     if not path.exists():
         return rows
-    lines = path.read_text(encoding="utf-8").splitlines()
-    for n, line in enumerate(lines):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError:
-            if n == len(lines) - 1:
-                continue
-            raise ConfigError(f"line {n + 1} is not a JSON row", source=str(path)) from None
+    scan = _scan_journal(path.read_bytes())
+    for _, row, _ in scan.rows:
         rows[row["flight_id"]] = row
+    if notes and scan.bad:
+        for n, _, what in scan.bad[:_MAX_NOTES]:
+            print(
+                f"uav-mj: note: {path}: line {n} {what}; --resume flies a flight without a "
+                f"row again and moves such bytes to {TORN}",
+                file=sys.stderr,
+            )
+        if len(scan.bad) > _MAX_NOTES:
+            print(
+                f"uav-mj: note: {path}: {len(scan.bad) - _MAX_NOTES} more lines are not rows",
+                file=sys.stderr,
+            )
     return rows
+
+
+def _repair_journal(out: Path) -> None:
+    """Before the driver appends: make the journal hold only complete rows, ending on a newline.
+
+    Without this the first new row would be glued onto a torn last line, and that line (a row
+    lost) would make the journal unreadable for every later read. What is cut out is appended
+    (and fsynced) to ``results.jsonl.torn`` before the journal changes: a crash in between
+    leaves a duplicate there, never a loss. A torn tail is truncated at the last newline (the
+    usual case, cheap); a tail that is a whole row gets its newline; bad interior lines (not
+    produced by a crash of this version) make the journal be rewritten, atomically.
+    """
+    path = out / JOURNAL
+    if not path.exists():
+        return
+    data = path.read_bytes()
+    scan = _scan_journal(data)
+    if not scan.bad and not scan.tail:
+        return
+    if scan.bad:
+        fd = os.open(out / TORN, os.O_WRONLY | os.O_APPEND | os.O_CREAT | _O_BINARY, 0o666)
+        try:
+            _write_all(fd, b"".join(raw + b"\n" for _, raw, _ in scan.bad))
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    if any(n != scan.tail_line for n, _, _ in scan.bad) or (scan.tail_is_row and scan.bad):
+        # a bad interior line, or a torn fragment glued before a whole last row: neither can
+        # be cut off the end, so the journal is rewritten from its rows (in their order)
+        _atomic_write(path, b"".join(raw + b"\n" for _, _, raw in scan.rows))
+        return
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | _O_BINARY)
+    try:
+        if scan.tail_is_row:
+            _write_all(fd, b"\n")
+        else:
+            os.ftruncate(fd, scan.clean_end)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def _column(values: list[Any]) -> Any:
@@ -1142,9 +1327,8 @@ def write_table(out: str | Path, columns: Iterable[str] | None = None) -> int:
     extra = [k for r in rows for k in r if k not in cols]
     cols += list(dict.fromkeys(extra))
     table = pa.table({c: _column([r.get(c) for r in rows]) for c in cols})
-    tmp = out / (TABLE + ".tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, out / TABLE)
+    with _atomic_path(out / TABLE) as tmp:
+        pq.write_table(table, tmp)
     return len(rows)
 
 
@@ -1163,23 +1347,52 @@ def read_table(out: str | Path) -> list[dict[str, Any]]:
     return pq.read_table(table).to_pylist()
 
 
+#: Windows would translate newlines in a file opened with os.open without it.
+_O_BINARY = getattr(os, "O_BINARY", 0)
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    """``os.write`` until all of ``data`` is written (a regular file takes it in one call)."""
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view) :]
+
+
 class _Journal:
+    """The driver's appender of ``results.jsonl``: one complete line per row, fsynced.
+
+    Opened after :func:`_repair_journal`, so the first row starts a clean line. A row is one
+    ``write`` of the whole line on an ``O_APPEND`` descriptor (no buffer that could flush half
+    a line); if that write fails part-way (disk full), the partial line is truncated away so
+    the journal still ends on a row.
+    """
+
     def __init__(self, out: Path):
         self.out = out
-        self.f = open(out / JOURNAL, "a", encoding="utf-8")  # noqa: SIM115 - closed in close()
+        _repair_journal(out)
+        flags = os.O_WRONLY | os.O_APPEND | os.O_CREAT | _O_BINARY
+        self.fd = os.open(out / JOURNAL, flags, 0o666)
+        self.size = os.fstat(self.fd).st_size
 
     def write(self, result: dict[str, Any]) -> None:
         row = result["row"]
         folder = self.out / "flights" / row["flight_id"]
         folder.mkdir(parents=True, exist_ok=True)
+        # the files first, whole and on disk: a row in the journal vouches for them
         for name, blob in result.get("files", {}).items():
-            (folder / name).write_bytes(blob)
-        self.f.write(json.dumps(row, default=_jsonable) + "\n")
-        self.f.flush()
-        os.fsync(self.f.fileno())
+            _atomic_write(folder / name, blob)
+        line = (json.dumps(row, default=_jsonable) + "\n").encode("utf-8")
+        try:
+            _write_all(self.fd, line)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.ftruncate(self.fd, self.size)
+            raise
+        self.size += len(line)
+        os.fsync(self.fd)
 
     def close(self) -> None:
-        self.f.close()
+        os.close(self.fd)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1221,7 +1434,44 @@ class _Stop:
         )
 
 
-def _worker_init(warm_tasks: tuple[dict, ...] = ()) -> None:
+#: ``prctl`` option (linux/prctl.h): signal this process when the thread that started it exits.
+_PR_SET_PDEATHSIG = 1
+
+
+def _exit_with_parent(parent_pid: int, *, use_prctl: bool = True, poll_s: float = 0.5) -> None:
+    """End this process soon after ``parent_pid`` (the campaign driver) is gone.
+
+    Why: a pool worker whose driver was killed (SIGKILL, the OOM killer, a lost terminal) waits
+    on its task queue forever (it holds both ends of that pipe, so it never reads EOF), ≈ 320 MB
+    each, and multiprocessing's resource tracker lives until the last worker lets go of its
+    pipe. Linux: the kernel sends SIGTERM the moment the driver's thread that started the
+    worker exits (``PR_SET_PDEATHSIG``; the pool starts its workers from the thread that runs
+    the campaign, which outlives the pool). Everywhere, and as a backstop: a daemon thread sees
+    ``os.getppid()`` change (an orphan is re-parented to init or a subreaper) within ``poll_s``.
+    """
+    if use_prctl and sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # no prctl: the watchdog below still ends the orphan
+    if os.getppid() != parent_pid:  # the driver died before prctl took effect
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent_pid:
+                os._exit(1)  # nothing to flush: a worker's results go only to the driver
+
+    threading.Thread(target=watch, name="uav-mj-driver-watchdog", daemon=True).start()
+
+
+def _worker_init(driver_pid: int | None = None, warm_tasks: tuple[dict, ...] = ()) -> None:
+    # before the seconds of imports and compilation below: the driver may die during them
+    if driver_pid is not None:
+        _exit_with_parent(driver_pid)
     # Ctrl-C goes to the whole process group: the driver handles it (stop, record, consolidate)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # import the heavy modules once per worker, before its first flight is timed
@@ -1295,7 +1545,7 @@ def _run_pool(tasks: list[dict], on_result, on_start, jobs: int, stop: _Stop) ->
     while pending and not stop.requests:
         ex = ProcessPoolExecutor(
             max_workers=jobs, mp_context=ctx, initializer=_worker_init,
-            initargs=(_warm_tasks(list(pending)),),
+            initargs=(os.getpid(), _warm_tasks(list(pending))),
         )
         inflight: dict[Future, dict] = {}
         abandon = False
@@ -1431,11 +1681,9 @@ def _rows_of_record(out: Path) -> dict[str, dict[str, Any]]:
     ):
         kept = {r["flight_id"]: r for r in pq.read_table(table).to_pylist()}
         if set(kept) != set(rows):
-            tmp = out / (JOURNAL + ".tmp")
-            with open(tmp, "w", encoding="utf-8") as f:
-                for r in sorted(kept.values(), key=lambda r: r["index"]):
-                    f.write(json.dumps(r, default=_jsonable) + "\n")
-            os.replace(tmp, journal)
+            ordered = sorted(kept.values(), key=lambda r: r["index"])
+            text = "".join(json.dumps(r, default=_jsonable) + "\n" for r in ordered)
+            _atomic_write(journal, text)
             rows = kept
     return rows
 
@@ -1467,7 +1715,9 @@ def _write_plan(c: Campaign, out: Path) -> None:
     from uav_mj.scenario import dump_scenario
 
     out.mkdir(parents=True, exist_ok=True)
-    (out / "campaign.toml").write_text(c.text)
+    # every file whole or absent after a crash (a half campaign.json would stop --resume; a half
+    # scenario.toml would never be rewritten, as existing ones are kept)
+    _atomic_write(out / "campaign.toml", c.text)
     manifest = {
         "name": c.name,
         "description": c.description,
@@ -1479,12 +1729,13 @@ def _write_plan(c: Campaign, out: Path) -> None:
         "success": dataclasses.asdict(c.success),
         "flights": [f.flight_id for f in c.flights],
     }
-    (out / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+    _atomic_write(out / MANIFEST, json.dumps(manifest, indent=1) + "\n")
     for fl in c.flights:
         d = out / "flights" / fl.flight_id
         if not (d / "scenario.toml").exists():
             d.mkdir(parents=True, exist_ok=True)
-            dump_scenario(fl.scenario, d / "scenario.toml")
+            with _atomic_path(d / "scenario.toml", durable=False) as tmp:
+                dump_scenario(fl.scenario, tmp)
 
 
 def run_campaign(
@@ -1505,8 +1756,30 @@ def run_campaign(
     ``executor``: ``"process"`` (local pool of ``jobs`` workers, default the CPU count),
     ``"ray"`` (Ray tasks; a local Ray of ``jobs`` CPUs, or the cluster at ``address``) or
     ``"serial"`` (in this process: debugging). Ctrl-C records the flights in progress, writes
-    the partial table and re-raises :class:`KeyboardInterrupt`.
+    the partial table and re-raises :class:`KeyboardInterrupt`. A second driver on the same
+    ``out`` while this one runs is refused (a :class:`ConfigError`): two journals never mix.
     """
+    from uav_mj.outputs import folder_lock
+
+    with folder_lock(out):
+        return _run_campaign(
+            campaign, out, jobs=jobs, executor=executor, address=address, resume=resume,
+            save_runs=save_runs, quiet=quiet, report=report, max_flights=max_flights)
+
+
+def _run_campaign(
+    campaign: str | Path | Campaign,
+    out: str | Path,
+    *,
+    jobs: int | None,
+    executor: Literal["process", "ray", "serial"],
+    address: str | None,
+    resume: bool,
+    save_runs: bool,
+    quiet: bool,
+    report: bool,
+    max_flights: int | None,
+) -> CampaignResult:
     c = (
         campaign
         if isinstance(campaign, Campaign)

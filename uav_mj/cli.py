@@ -8,12 +8,15 @@ writing everything it logged.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
+import warnings
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from uav_mj.config import one_line
 from uav_mj.errors import ConfigError, UavMjError
 
 
@@ -22,7 +25,11 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"uav-mj: error: {message}\n")
 
 
-def _positive(kind: type, name: str):
+def _number(kind: type, name: str, *, zero_ok: bool = False):
+    """An argparse type: a finite ``kind`` > 0 (``>= 0`` where ``zero_ok``), and a message that
+    states the same rule the code applies."""
+    rule = ">= 0" if zero_ok else "> 0"
+
     def conv(text: str):
         try:
             v = kind(text)
@@ -30,8 +37,8 @@ def _positive(kind: type, name: str):
             raise argparse.ArgumentTypeError(
                 f"{name} expects a {kind.__name__}, got {text!r}"
             ) from None
-        if v < 0 or (kind is float and v == 0):
-            raise argparse.ArgumentTypeError(f"{name} must be > 0, got {text!r}")
+        if not (v >= 0 if zero_ok else v > 0) or not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{name} must be {rule}, got {text!r}")
         return v
 
     return conv
@@ -44,8 +51,13 @@ def build_parser() -> argparse.ArgumentParser:
     f = sub.add_parser("fly", help="fly one scenario and write its run folder")
     f.add_argument("scenario", help="scenario TOML file (see scenarios/)")
     f.add_argument("--out", default=None, help="run folder (default runs/<scenario name>)")
-    f.add_argument("--seed", type=_positive(int, "--seed"), default=None)
-    f.add_argument("--duration", type=_positive(float, "--duration"), default=None, help="s")
+    f.add_argument(
+        "--force",
+        action="store_true",
+        help="replace a non-empty run folder --out (an earlier run) as a whole",
+    )
+    f.add_argument("--seed", type=_number(int, "--seed", zero_ok=True), default=None)
+    f.add_argument("--duration", type=_number(float, "--duration"), default=None, help="s")
     f.add_argument(
         "--set",
         action="append",
@@ -54,9 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="override a scenario key, e.g. --set controller.gains.k1=8 (repeatable)",
     )
     f.add_argument("--video", action="store_true", help="render flight.mp4 (offscreen EGL)")
-    f.add_argument("--width", type=_positive(int, "--width"), default=None)
-    f.add_argument("--height", type=_positive(int, "--height"), default=None)
-    f.add_argument("--fps", type=_positive(float, "--fps"), default=None)
+    f.add_argument("--width", type=_number(int, "--width"), default=None)
+    f.add_argument("--height", type=_number(int, "--height"), default=None)
+    f.add_argument("--fps", type=_number(float, "--fps"), default=None)
     f.add_argument("--camera", default=None, help="chase (default), track, overview")
     f.add_argument("--no-rrd", action="store_true", help="do not write flight.rrd")
     f.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
@@ -69,7 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("campaign", help="run a fault campaign")
     c.add_argument("campaign")
     c.add_argument("--out", required=True)
-    c.add_argument("--jobs", type=_positive(int, "--jobs"), default=None)
+    # 0, like no --jobs, means the CPU count (campaign.run_campaign)
+    c.add_argument("--jobs", type=_number(int, "--jobs", zero_ok=True), default=None)
     c.add_argument("--executor", choices=("process", "ray"), default="process")
     c.add_argument("--address", default=None, help="Ray cluster address")
     c.add_argument("--resume", action="store_true")
@@ -82,8 +95,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _cmd_fly(a: argparse.Namespace) -> int:
-    from uav_mj.runner import fly_to_folder
-    from uav_mj.scenario import load_scenario
+    from uav_mj.runner import fly_run
+    from uav_mj.scenario import check_faults_in_flight, load_scenario
 
     overrides = list(a.set)
     for flag, key in (
@@ -100,8 +113,10 @@ def _cmd_fly(a: argparse.Namespace) -> int:
     if a.no_rrd:
         overrides.append("output.rrd=false")
     sc = load_scenario(a.scenario, overrides, seed=a.seed, duration=a.duration)
+    check_faults_in_flight(sc)
     out = Path(a.out) if a.out else Path("runs") / sc.name
-    metrics = fly_to_folder(sc, out, progress=not a.quiet)
+    run = fly_run(sc, out, force=a.force, progress=not a.quiet)
+    metrics = run.metrics
     if not a.quiet:
         rtf = metrics.get("real_time_factor", float("nan"))
         print(
@@ -112,10 +127,11 @@ def _cmd_fly(a: argparse.Namespace) -> int:
         for f in metrics.get("faults", []):
             det = f.get("detection_time_s")
             det_txt = f", detected after {det:.3f} s" if isinstance(det, float) else ""
+            if not f.get("occurred", True):
+                det_txt = " (not reached: the flight stopped before it)"
             print(f"  fault {f['actuator']} {f['type']} at {f['onset_s']:.2f} s{det_txt}")
-        for name in ("trace.npz", "metrics.json", "scenario.toml", "flight.rrd", "flight.mp4"):
-            if (out / name).exists():
-                print(f"  wrote {out / name}")
+        for name in run.files:  # this flight's files: the folder holds nothing else
+            print(f"  wrote {out / name}")
     if metrics["diverged"]:
         print(f"uav-mj: flight diverged: {metrics['divergence']}", file=sys.stderr)
         return 3
@@ -123,23 +139,29 @@ def _cmd_fly(a: argparse.Namespace) -> int:
 
 
 def _cmd_list() -> int:
-    from controllers.registry import (
-        OBSERVERS,
-        available_controllers,
-        controller_class,
-        observer_class,
-    )
+    from uav_mj.control.kernel import KernelController
+    from uav_mj.control.registry import GROUPS, available
     from uav_mj.paths import AIRFRAMES, SCENARIOS_DIR
 
-    def twin(cls: type) -> str:
-        # "*": the class names a compiled twin, so sim.backend = "auto" flies it compiled
-        return "*" if getattr(cls, "kernel", None) else ""
+    def mark(obj: object) -> str:
+        # how sim.backend = "auto" flies it: "*" compiled (the law is the kernel, or a twin
+        # mirrors the class), "" Python only, "!" the entry does not load
+        if not isinstance(obj, type):
+            return "!"
+        if issubclass(obj, KernelController) or getattr(obj, "kernel", None):
+            return "*"
+        return ""
 
     print("airframes:   " + ", ".join(AIRFRAMES))
-    names = available_controllers()
-    print("controllers: " + ", ".join(n + twin(controller_class(n)) for n in names))
-    print("observers:   " + ", ".join(n + twin(observer_class(n)) for n in sorted(OBSERVERS)))
-    print("             (* has a compiled twin: flies the compiled callback, docs/performance.md)")
+    broken = []
+    for what in ("controller", "observer"):
+        rows = available(what)
+        print(f"{what + 's:':13s}" + ", ".join(n + mark(c) for n, _, c in rows))
+        broken += [f"  {n} ({p}): {c}" for n, p, c in rows if not isinstance(c, type)]
+    print("             (* flies the compiled callback, docs/performance.md; entry points "
+          f"{GROUPS['controller']!r} / {GROUPS['observer']!r}, or 'module:Class' in a scenario)")
+    for line in broken:
+        print(line)
     scen = sorted(p.name for p in SCENARIOS_DIR.glob("*.toml"))
     print("scenarios:   " + (", ".join(scen) if scen else "(none)") + f"  (in {SCENARIOS_DIR})")
     return 0
@@ -151,8 +173,24 @@ def _cmd_replay(a: argparse.Namespace) -> int:
     return replay(Path(a.run_dir))
 
 
+def _cmd_campaign(a: argparse.Namespace) -> int:
+    from uav_mj.campaign import main_campaign
+    from uav_mj.config import read_toml
+
+    # the campaign file is read by uav_mj.campaign; a folder, a binary or an unreadable file
+    # is refused here first, with the one-line message every user-given file gets
+    read_toml(a.campaign, what="campaign file")
+    return main_campaign(a)
+
+
+def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning is one line on stderr, like an error (no source line, no file path)."""
+    print(f"uav-mj: warning: {one_line(str(message))}", file=file or sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    warnings.showwarning = _warning_line
     try:
         if args.cmd == "fly":
             return _cmd_fly(args)
@@ -161,18 +199,16 @@ def main(argv: list[str] | None = None) -> int:
         if args.cmd == "replay":
             return _cmd_replay(args)
         if args.cmd == "campaign":
-            from uav_mj.campaign import main_campaign
-
-            return main_campaign(args)
+            return _cmd_campaign(args)
         if args.cmd == "report":
             from uav_mj.report import main_report
 
             return main_report(args)
     except ConfigError as exc:
-        print(f"uav-mj: error: {exc}", file=sys.stderr)
+        print(f"uav-mj: error: {one_line(str(exc))}", file=sys.stderr)
         return 2
     except UavMjError as exc:
-        print(f"uav-mj: error: {exc}", file=sys.stderr)
+        print(f"uav-mj: error: {one_line(str(exc))}", file=sys.stderr)
         return 1
     return 1
 

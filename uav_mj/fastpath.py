@@ -16,7 +16,7 @@ so MuJoCo calls machine code directly and no Python runs between physics steps:
 Each step mirrors the Python component's arithmetic in the same order; the Python objects stay
 the reference implementation and ``tests/test_fastpath.py`` flies scenarios both ways and
 compares the traces. Controllers and observers opt in with a ``kernel`` class attribute naming
-a module with ``pack`` and ``step`` (contract: :mod:`controllers.compiled.layout`); anything
+a module with ``pack`` and ``step`` (contract: :mod:`uav_mj.control.layout`); anything
 without one flies the Python path (``sim.backend = "auto"``, the default, picks).
 
 Python still runs between *chunks* of physics steps (``mj_step(m, d, n)``): it refills the noise
@@ -33,7 +33,6 @@ slot through an external symbol each process defines (:func:`_cached_callback`).
 from __future__ import annotations
 
 import ctypes
-import importlib
 import math
 import os
 import sys
@@ -47,7 +46,6 @@ import mujoco
 import numpy as np
 from numba import carray, cfunc, njit, types
 
-from controllers.compiled import layout as lay
 from uav_mj._native import (
     SLOT_SYMBOL,
     address,
@@ -58,6 +56,8 @@ from uav_mj._native import (
     ptr_i64,
     time_address,
 )
+from uav_mj.control import layout as lay
+from uav_mj.control.kernel import KernelMismatchError, kernel_module
 from uav_mj.errors import ConfigError
 from uav_mj.profiles import Constant, Ramp, Sine, Step
 
@@ -559,6 +559,21 @@ def _allocate(A, nu, w, u):
 
 
 @njit(cache=True)
+def _hush_after_flag(s, cfg):
+    """Once a flight is flagged, mark each bad warning as already seen (count ≥ 1).
+
+    MuJoCo cannot be stopped inside ``mj_step(m, d, n)``: it takes the chunk's remaining steps
+    (nothing of the flight runs or is recorded in them), and would log its warnings for them
+    with times after the divergence. It logs a warning type only while its count is 0.
+    """
+    warn = carray(ptr_i32(s[2 * WARN]), (s[2 * WARN + 1],))
+    for k in range(cfg[C_NWARN]):
+        i = 2 * cfg[C_WARN0 + k]
+        if warn[i] == 0:
+            warn[i] = 1
+
+
+@njit(cache=True)
 def _check_state(s, cfg, ist, fst, t):
     """Simulation._check at every control tick: instability warnings, NaN or runaway velocity."""
     warn = carray(ptr_i32(s[2 * WARN]), (s[2 * WARN + 1],))
@@ -603,10 +618,9 @@ def pre(s):
     obs_tick = od > 0 and k % od == 0
     if not (ctrl_tick or obs_tick):
         return 0
-    if not _check_state(s, cfg, ist, fst, t):
-        return 0
     # the previous sample's actuator force: what MuJoCo applied over the last control period
-    # (the Python loop reads it after each control period's chunk, i.e. before this tick)
+    # (the Python loop reads it after each control period's chunk, i.e. before this tick, and
+    # so also when this tick's check fails: written before it)
     afp = ist[I_AFP]
     if ctrl_tick and afp >= 0:
         af = _f(s, AFORCE)
@@ -615,6 +629,16 @@ def pre(s):
         for j in range(nu):
             ta[afp * nu + j] = af[j]
         ist[I_AFP] = -1
+    # t is MuJoCo's own time: Simulation disables its automatic reset, so after a bad state it
+    # is still the time of the flight, not 0
+    if not _check_state(s, cfg, ist, fst, t):
+        if ctrl_tick and ist[I_J] == 0:
+            # a bad initial state: the trace keeps it, without control (Simulation._check_first)
+            _sensors(s, cfg, ist, k)
+            _reference(s, cfg, t)
+            _record(s, cfg, ist, t, np.zeros(4), 0)
+        _hush_after_flag(s, cfg)
+        return 0
     _sensors(s, cfg, ist, k)
     return (1 if obs_tick else 0) | (2 if ctrl_tick else 0)
 
@@ -763,8 +787,13 @@ def after_controller(s):
     for j in range(nu):
         tot += u[j]
     if not math.isfinite(tot):
+        if ist[I_J] == 0:
+            # the trace keeps the state the flight started from (Simulation._callback too);
+            # data.ctrl, not the command, which never reached MuJoCo
+            _record(s, cfg, ist, t, out, w_off)
         ist[I_FLAG] = FLAG_COMMAND
         _f(s, FST)[F_FLAG_T] = t
+        _hush_after_flag(s, cfg)
         return
     ctrl = _f(s, CTRL)
     for j in range(nu):
@@ -942,19 +971,18 @@ def _callback(ctrl_step: Any, obs_step: Any) -> Any:
 
 
 def _kernel_module(obj: Any) -> Any | None:
-    path = getattr(type(obj), "kernel", None)
-    if not path:
-        return None
-    return importlib.import_module(path)
+    return kernel_module(obj)
 
 
 class KernelImportError(ImportError):
-    """A class names a kernel module that cannot be imported."""
+    """A class names a kernel module that cannot be imported, or one that is not its law."""
 
 
 def _importable_kernel(obj: Any, what: str) -> Any | None:
     try:
-        return _kernel_module(obj)
+        return kernel_module(obj)
+    except KernelMismatchError as exc:
+        raise KernelImportError(f"{what} {obj.name!r}: {exc}") from exc
     except Exception as exc:  # the kernel's own bug: reported, never half-used
         raise KernelImportError(
             f"{what} {obj.name!r} names the kernel {type(obj).kernel!r}, which cannot be "
@@ -1313,7 +1341,10 @@ class CompiledFlight:
                 mujoco.mj_step(m, d, c)
                 steps += c
                 if self.ist[I_FLAG]:
-                    return steps, self._divergence()
+                    # the flag was raised in the callback of step k (I_K = k + 1 then): k steps
+                    # were flown; MuJoCo's steps after it, to the end of this chunk, are not the
+                    # flight (nothing ran, nothing was recorded)
+                    return int(self.ist[I_K]) - 1, self._divergence()
                 if on_chunk is not None:
                     self.sync()
                     on_chunk(steps)

@@ -67,19 +67,25 @@ def compute_metrics(res: FlightResult) -> dict[str, Any]:
         t0 = f.t0
         before = t < t0
         after = t >= t0
+        # a fault the flight never reached (it ended, or diverged, before the onset) has no
+        # figures after onset: NaN (null in metrics.json), never a recovery that did not happen
+        occurred = bool(after.any())
         item: dict[str, Any] = {
             "actuator": f.actuator,
             "type": f.type,
             "profile": f.profile.kind,
             "onset_s": t0,
+            "occurred": occurred,
         }
         if f.type in ("loss", "bias") and hasattr(f.profile, "value"):
             item["value"] = f.profile.value
         item["rmse_before_m"] = _rmse(err[before])
         item["rmse_after_m"] = _rmse(err[after])
-        item["max_err_after_m"] = float(en[after].max()) if after.any() else float("nan")
+        item["max_err_after_m"] = float(en[after].max()) if occurred else math.nan
         band = max(0.1, 2 * item["rmse_before_m"]) if before.any() else 0.1
-        item["recovery_time_s"] = convergence_time(t, en, band, t_from=t0)
+        item["recovery_time_s"] = (
+            convergence_time(t, en, band, t_from=t0) if occurred else math.nan
+        )
         faults.append(item)
     out["faults"] = faults
     out["events"] = [{"t": float(a), "text": b} for a, b in res.events]

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from uav_mj.config import parse, rng
+from uav_mj.config import convert, parse, rng
 from uav_mj.errors import ConfigError
 
 
@@ -23,7 +23,7 @@ class Constant:
     kind: Literal["constant"] = "constant"
     value: float = 0.0
     t0: float = field(default=0.0, metadata=rng(ge=0))
-    t1: float = math.inf
+    t1: float = field(default=math.inf, metadata=rng(allow_inf=True, doc="s; inf: never ends"))
 
     def __call__(self, t: float) -> float:
         return self.value if self.t0 <= t < self.t1 else 0.0
@@ -36,7 +36,7 @@ class Step:
     kind: Literal["step"] = "step"
     t0: float = field(default=0.0, metadata=rng(ge=0))
     value: float = 0.0
-    t1: float = math.inf
+    t1: float = field(default=math.inf, metadata=rng(allow_inf=True, doc="s; inf: never ends"))
 
     def __call__(self, t: float) -> float:
         return self.value if self.t0 <= t < self.t1 else 0.0
@@ -50,7 +50,7 @@ class Ramp:
     t0: float = field(default=0.0, metadata=rng(ge=0))
     duration: float = field(default=1.0, metadata=rng(gt=0))
     value: float = 0.0
-    t1: float = math.inf
+    t1: float = field(default=math.inf, metadata=rng(allow_inf=True, doc="s; inf: never ends"))
 
     def __call__(self, t: float) -> float:
         if t < self.t0 or t >= self.t1:
@@ -72,7 +72,7 @@ class Sine:
     frequency_hz: float = field(default=0.0, metadata=rng(ge=0))
     phase_rad: float = 0.0
     offset: float = 0.0
-    t1: float = math.inf
+    t1: float = field(default=math.inf, metadata=rng(allow_inf=True, doc="s; inf: never ends"))
 
     def __call__(self, t: float) -> float:
         if t < self.t0 or t >= self.t1:
@@ -89,7 +89,8 @@ PROFILE_KINDS: dict[str, type] = {"constant": Constant, "step": Step, "ramp": Ra
 def parse_profile(data: Any, *, source: str | None, key: str) -> Profile:
     """Parse an inline-table profile; the ``kind`` key picks the class."""
     if isinstance(data, int | float) and not isinstance(data, bool):
-        return Constant(value=float(data))
+        # a bare number is a constant; finite, as every scenario float (uav_mj.config)
+        return Constant(value=convert(float, data, key, source))
     if not isinstance(data, dict) or "kind" not in data:
         raise ConfigError(
             f"expected a profile table with kind = one of {', '.join(PROFILE_KINDS)}, got {data!r}",

@@ -533,7 +533,12 @@ class _Report:
 
     # -----------------------------------------------------------------------------------------
     def save(self, fig: Any, name: str, caption: str) -> None:
-        fig.savefig(self.out / name)
+        from uav_mj.campaign import _atomic_path
+
+        # written beside and renamed: a crash never leaves a half figure (the temporary name
+        # ends in .tmp, so matplotlib is told the format)
+        with _atomic_path(self.out / name) as tmp:
+            fig.savefig(tmp, format=Path(name).suffix.lstrip(".") or "png")
         self.figures.append(name)
         self.md += [f"![{caption}]({name})", "", f"_{caption}._", ""]
 
@@ -552,8 +557,10 @@ class _Report:
             self.detection()
             self.isolation()
             self.failures()
+        from uav_mj.campaign import _atomic_write
+
         path = self.out / "report.md"
-        path.write_text("\n".join(self.md).rstrip() + "\n")
+        _atomic_write(path, "\n".join(self.md).rstrip() + "\n")  # whole or the previous one
         return path
 
 

@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from uav_mj.config import convert, parse, rng, to_dict
+from uav_mj.config import bare_message as bare
+from uav_mj.config import convert, parse, read_toml, rng, to_dict
 from uav_mj.environment import DisturbanceSpec, WindSpec
 from uav_mj.errors import ConfigError
 from uav_mj.faults import FaultSpec
@@ -185,37 +186,90 @@ class _DistHead:
     axis: Literal["x", "y", "z"]
 
 
-def _set_dotted(data: dict[str, Any], dotted: str, value: Any) -> None:
+def _set_dotted(
+    data: dict[str, Any],
+    dotted: str,
+    value: Any,
+    *,
+    source: str | None = None,
+    origin: str = "--set",
+) -> None:
+    """``data[a][b]... = value`` for ``dotted = "a.b..."`` (digits index arrays).
+
+    ``origin`` names the flag that asked for it (``--set k=v``, ``--seed``). A path through a
+    value that is not a table (``sim = 5`` in the file, then ``--seed``) is a ConfigError naming
+    the file and the key that is not a table, never a TypeError. (Campaigns call it too, and
+    catch the ConfigError as the ValueError it also is.)
+    """
     parts = dotted.split(".")
+    if not all(parts):
+        raise ConfigError(f"{origin}: empty part in the key {dotted!r}", key="--set")
     cur: Any = data
-    for i, p in enumerate(parts[:-1]):
-        nxt = parts[i + 1]
-        if isinstance(cur, list):
-            cur = cur[int(p)]
-            continue
-        if p not in cur:
-            cur[p] = [] if nxt.isdigit() else {}
-        cur = cur[p]
-    last = parts[-1]
-    if isinstance(cur, list):
-        cur[int(last)] = value
-    else:
-        cur[last] = value
+    for i, p in enumerate(parts):
+        here = ".".join(parts[:i])
+        last = i == len(parts) - 1
+        if isinstance(cur, dict):
+            if last:
+                cur[p] = value
+                return
+            if p not in cur:
+                cur[p] = [] if parts[i + 1].isdigit() else {}
+            cur = cur[p]
+        elif isinstance(cur, list):
+            if not p.isdigit():
+                raise ConfigError(
+                    f"{origin}: {here} is an array; expected an index, got {p!r}",
+                    source=source,
+                    key=here,
+                )
+            idx = int(p)
+            if idx >= len(cur):
+                raise ConfigError(
+                    f"{origin}: {here} has {len(cur)} entries; index {idx} is out of range",
+                    source=source,
+                    key=here,
+                )
+            if last:
+                cur[idx] = value
+                return
+            cur = cur[idx]
+        else:
+            raise ConfigError(
+                f"expected a table, got {cur!r} (so {origin} cannot set {dotted})",
+                source=source,
+                key=here,
+            )
 
 
 def parse_override(text: str) -> tuple[str, Any]:
-    """``key.path=value`` (value in TOML syntax; bare words are strings)."""
+    """``key.path=value``: the value is one TOML value; a bare word (no quotes) is a string.
+
+    ``tomllib`` parses ``v = <value>`` as a whole document, so a value with a line break could
+    define more keys (``"1\\nsim2 = 5"``) that would be dropped without a word: anything but one
+    value is an error.
+    """
     if "=" not in text:
         raise ConfigError(f"--set expects key=value, got {text!r}", key="--set")
     key, _, val = text.partition("=")
-    key = key.strip()
+    key, val = key.strip(), val.strip()
     if not key:
         raise ConfigError(f"--set expects key=value, got {text!r}", key="--set")
     try:
-        value = tomllib.loads(f"v = {val.strip()}")["v"]
+        doc = tomllib.loads(f"v = {val}")
     except tomllib.TOMLDecodeError:
-        value = val.strip()
-    return key, value
+        if "\n" in val or "\r" in val:
+            raise ConfigError(
+                f"--set {text!r}: expected one TOML value, got several lines", key="--set"
+            ) from None
+        return key, val  # a bare word: a string
+    extra = sorted(set(doc) - {"v"})
+    if extra:
+        raise ConfigError(
+            f"--set {text!r}: expected one TOML value; the text also defines "
+            f"{', '.join(extra)}",
+            key="--set",
+        )
+    return key, doc["v"]
 
 
 def scenario_from_dict(
@@ -263,14 +317,20 @@ def scenario_from_dict(
 
 def resolve(sc: Scenario) -> Scenario:
     """Validate the controller/observer gains against their dataclasses; fill in defaults."""
-    from controllers.registry import controller_class, observer_class
+    from uav_mj.control.registry import controller_class, observer_class
 
-    cls = controller_class(sc.controller.name)
+    try:
+        cls = controller_class(sc.controller.name)
+    except ConfigError as exc:  # the registry knows the name, not the file or the key
+        raise ConfigError(bare(exc), source=sc.source, key="controller.name") from exc
     gains = parse(cls.Gains, sc.controller.gains, source=sc.source, prefix="controller.gains")
     ctrl = dataclasses.replace(sc.controller, gains=to_dict(gains))
     obs = sc.observer
     if obs.enabled:
-        ocls = observer_class(obs.name)
+        try:
+            ocls = observer_class(obs.name)
+        except ConfigError as exc:
+            raise ConfigError(bare(exc), source=sc.source, key="observer.name") from exc
         og = parse(ocls.Gains, obs.gains, source=sc.source, prefix="observer.gains")
         obs = dataclasses.replace(obs, gains=to_dict(og))
     for k, f in enumerate(sc.faults):
@@ -296,26 +356,42 @@ def load_scenario(
     seed: int | None = None,
     duration: float | None = None,
 ) -> Scenario:
-    """Read, override (``--set``), validate and resolve a scenario file."""
-    path = Path(path)
-    src = str(path)
-    if not path.exists():
-        raise ConfigError(f"scenario file not found: {path}")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"not valid TOML: {exc}", source=src) from exc
+    """Read, override (``--set``), validate and resolve a scenario file.
+
+    Every problem is a :class:`ConfigError` naming the file (:func:`uav_mj.config.read_toml`:
+    a folder, a binary file, an unreadable one), the key and what was expected.
+    """
+    src = str(Path(path))
+    data = read_toml(path, what="scenario file")
     for text in overrides:
         key, value = parse_override(text)
-        try:
-            _set_dotted(data, key, value)
-        except (IndexError, ValueError, TypeError, KeyError) as exc:
-            raise ConfigError(f"--set {text!r}: cannot address this key ({exc})", key=key) from exc
+        _set_dotted(data, key, value, source=src, origin=f"--set {text!r}")
+    # --seed and --duration go through the same path as --set: a [sim] that is not a table is
+    # the same one-line error
     if seed is not None:
-        data.setdefault("sim", {})["seed"] = seed
+        _set_dotted(data, "sim.seed", seed, source=src, origin="--seed")
     if duration is not None:
-        data.setdefault("sim", {})["duration_s"] = duration
+        _set_dotted(data, "sim.duration_s", duration, source=src, origin="--duration")
     return scenario_from_dict(data, source=src)
+
+
+def check_faults_in_flight(sc: Scenario) -> None:
+    """Reject a fault that starts at or after the end of the flight.
+
+    It never acts, so every figure computed for it (recovery time, RMSE after onset) would
+    describe something that did not happen. Campaigns reject their swept fault with the same
+    message; ``uav-mj fly`` applies it to every fault of the scenario.
+    """
+    end = sc.sim.duration_s
+    for k, f in enumerate(sc.faults):
+        if f.t0 >= end:
+            key = f"faults[{k}].t0" if f.type == "failure" else f"faults[{k}].profile.t0"
+            raise ConfigError(
+                f"the fault starts at {f.t0:g} s, after the flight ends "
+                f"(sim.duration_s = {end:g} s)",
+                source=sc.source,
+                key=key,
+            )
 
 
 def scenario_to_dict(sc: Scenario) -> dict[str, Any]:

@@ -17,8 +17,15 @@ Python objects are brought up to date (trace, fault truth, diagnosis, and the co
 observer's state through their kernels' ``unpack``), so ``sim`` reads as after a Python flight.
 
 Rates are integer multiples of the physics step; anything else is a :class:`ConfigError`.
-A NaN state or command, or a MuJoCo instability warning, raises :class:`DivergenceError`; the
-flight stops, and everything recorded until then is kept in the result.
+
+Divergence: at every control and observer tick, before anything reads the state, the state is
+checked (MuJoCo instability warnings, a non-finite or runaway velocity), as the compiled
+callback does; a non-finite command is checked before it reaches MuJoCo. A failed check raises
+:class:`DivergenceError` at the time of that tick; the flight stops there and keeps every sample
+recorded before it, and always the first one (a bad initial state, or a non-finite command at
+the first tick, still records the state the flight started from). MuJoCo's automatic reset on
+a bad state is disabled for the flight: it would set the time back to 0 and the vehicle to the
+origin, and the trace would go on with a flight that did not happen.
 """
 
 from __future__ import annotations
@@ -33,10 +40,10 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from controllers.base import ControllerContext
-from controllers.registry import controller_class, observer_class
 from uav_mj.allocation import PseudoInverseAllocator
-from uav_mj.config import parse, to_dict
+from uav_mj.config import located, parse, to_dict
+from uav_mj.control.controller import ControllerContext
+from uav_mj.control.registry import controller_class, observer_class
 from uav_mj.environment import Environment
 from uav_mj.errors import ConfigError, DivergenceError
 from uav_mj.faults import FaultLayer
@@ -55,6 +62,8 @@ _BAD_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQACC,
     mujoco.mjtWarning.mjWARN_BADCTRL,
 )
+_BAD_LO = min(int(w) for w in _BAD_WARNINGS)
+_BAD_HI = max(int(w) for w in _BAD_WARNINGS) + 1
 #: |qvel| beyond this (m/s or rad/s) is a numerical blow-up, not a flight.
 _VEL_LIMIT = 1.0e4
 
@@ -139,6 +148,14 @@ class Simulation:
     """Builds everything a scenario asks for; :meth:`run` flies it once."""
 
     def __init__(self, scenario: Scenario):
+        try:
+            self._build(scenario)
+        except ConfigError as exc:
+            # the components (sensors, registry, renderer) check their own tables and do not
+            # know the file: every message of a flight names it
+            raise located(exc, scenario.source) from exc
+
+    def _build(self, scenario: Scenario) -> None:
         sc = scenario
         self.sc = sc
         src = sc.source
@@ -155,6 +172,9 @@ class Simulation:
             integrator=sc.sim.integrator,
         )
         m = self.model
+        # a bad state must stop the flight where it happened (see the module docstring), not
+        # restart it from the origin at t = 0; model.xml on disk keeps MuJoCo's default
+        m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
         self.data = mujoco.MjData(m)
         self.body = find_vehicle_body(m)
         self.params = NominalParams.from_model(m, sc.sim.airframe)
@@ -162,10 +182,7 @@ class Simulation:
         p = self.params
         rng_sensors, rng_wind, self.rng_ctrl = _seed_streams(sc.sim.seed)
 
-        try:
-            self.faults = FaultLayer(m, sc.faults)
-        except ConfigError as exc:
-            raise ConfigError(str(exc), source=src) from exc
+        self.faults = FaultLayer(m, sc.faults)
         self.env = Environment(
             m,
             self.data,
@@ -297,6 +314,9 @@ class Simulation:
         self._step = 0
         self._j = 0
         self.trace.n = 0
+        # views into MjData for the per-tick state check (MjData's buffers never move)
+        self._warn_n = d.warning.number
+        self._qvel = d.qvel
         mujoco.mj_forward(m, d)
 
     # ------------------------------------------------------------------------------------
@@ -310,6 +330,16 @@ class Simulation:
         obs_tick = self.observer is not None and k % self.obs_div == 0
         if not (ctrl_tick or obs_tick):
             return
+        # the state check of every tick, where the compiled callback does it (fastpath.pre):
+        # both backends stop at the same tick and keep the same samples. The sums are a cheap
+        # filter (a NaN or a large component makes them fail); _check names the reason.
+        q = self._qvel.tolist()
+        if not (
+            abs(q[0]) + abs(q[1]) + abs(q[2]) + abs(q[3]) + abs(q[4]) + abs(q[5]) <= _VEL_LIMIT
+        ) or any(self._warn_n[_BAD_LO:_BAD_HI].tolist()):
+            if self._j == 0:
+                self._check_first(t, d, k)
+            self._check(d)
         meas = self.sensors.read(t, k)
         if obs_tick:
             self._diag = self.observer.step(t, meas, self._u)
@@ -335,6 +365,8 @@ class Simulation:
             wrench = self.params.B4 @ u
         s = float(u.sum())
         if not math.isfinite(s):
+            if self._j == 0:  # the trace keeps the state the flight started from
+                self._record(t, d, ref, meas, wrench)
             raise DivergenceError(f"controller {c.name!r} returned a non-finite command {u}", t)
         d.ctrl[:] = u
         self._record(t, d, ref, meas, wrench)
@@ -372,6 +404,18 @@ class Simulation:
             A["fault_class"][j] = self._diag.fault_class
             if self._rec_obs_tel:
                 A["obs_telemetry"][j] = self.observer.telemetry
+
+    def _check_first(self, t: float, d: mujoco.MjData, k: int) -> None:
+        """The state check at the first tick (an initial state beyond the limits): record that
+        state, without control (as fastpath.pre does), before stopping, so that the trace
+        shows what the flight started from."""
+        try:
+            self._check(d)
+        except DivergenceError:
+            meas = self.sensors.read(t, k)
+            self.reference.sample(t, self._ref)
+            self._record(t, d, self._ref, meas, np.zeros(4))
+            raise
 
     # ------------------------------------------------------------------------------------
     def _check(self, d: mujoco.MjData) -> None:
@@ -431,25 +475,30 @@ class Simulation:
                 steps += chunk
                 if j < self._j:
                     A["actuator_force"][j] = d.actuator_force
-                if (steps // div) % 10 == 0:
-                    self._check(d)
                 if on_sample is not None and sample_every and steps % sample_every == 0:
                     on_sample(self, steps)
                 if bar is not None and (steps // div) % 100 == 0:
                     bar.n = round(d.time, 3)
                     bar.refresh()
-            self._check(d)
+            self._check(d)  # the steps after the last tick
             # one last sample at t = duration so the trace covers the whole flight
             if self._j < len(A["t"]):
                 self.faults.apply(d.time)
                 self._callback_final(d)
         except DivergenceError as exc:
             diverged, reason = True, f"{exc.reason} (t = {exc.t:.3f} s)"
+            if steps < n:
+                # raised in the callback of step k (= self._step - 1): k steps were flown, not
+                # the whole chunk (the compiled path counts the same way)
+                steps = self._step - 1
         finally:
             mujoco.set_mjcb_control(None)
             if bar is not None:
                 bar.close()
         wall = time.perf_counter() - t_wall
+        sync = getattr(self.controller, "sync", None)
+        if sync is not None:  # a kernel law: its state into attributes, as after a compiled flight
+            sync()
         events = list(getattr(self.observer, "events", [])) if self.observer else []
         return self._result(wall, steps, diverged, reason, events)
 

@@ -56,7 +56,7 @@ import numpy as np
 from numba import njit
 
 from controllers import smc
-from controllers.compiled.layout import (
+from uav_mj.control.layout import (
     M_EULER,
     M_OMEGA,
     M_POS,

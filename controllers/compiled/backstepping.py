@@ -136,7 +136,8 @@ from numba import njit
 
 from controllers.backstepping import BacksteppingSMC
 from controllers.compiled._pymath import pmax, pmin, py_hypot
-from controllers.compiled.layout import (
+from controllers.reconfig import ReconfigAllocator
+from uav_mj.control.layout import (
     A_CLASS,
     A_DIAG,
     A_EST_GAIN,
@@ -156,7 +157,10 @@ from controllers.compiled.layout import (
     R_YAW_ACC,
     R_YAW_RATE,
 )
-from controllers.reconfig import ReconfigAllocator
+
+#: The class whose law this kernel is; the compiled path refuses to fly it for any other
+#: class (uav_mj.control.kernel.kernel_module), e.g. a copy of that class's file.
+MIRRORS = "controllers.backstepping:BacksteppingSMC"
 
 __all__ = ["P_N", "S_N", "events", "events_from_state", "pack", "step", "unpack"]
 

@@ -69,9 +69,13 @@ from controllers.compiled._smc import (
     wrap,
     write_surfaces,
 )
-from controllers.compiled.layout import O_CMD, O_RPY, O_TEL, R_ACC, R_POS, R_VEL, R_YAW
 from controllers.nftsmc import NFTSMC, LinearESO
+from uav_mj.control.layout import O_CMD, O_RPY, O_TEL, R_ACC, R_POS, R_VEL, R_YAW
 from uav_mj.errors import ConfigError
+
+#: The class whose law this kernel is; the compiled path refuses to fly it for any other
+#: class (uav_mj.control.kernel.kernel_module), e.g. a copy of that class's file.
+MIRRORS = "controllers.nftsmc:NFTSMC"
 
 __all__ = ["P_N", "S_N", "pack", "step", "unpack"]
 

@@ -55,7 +55,8 @@ import numpy as np
 from numba import njit
 
 from controllers.compiled._pymath import pmax, pmin, py_hypot
-from controllers.compiled.layout import (
+from controllers.pid import CascadedPID
+from uav_mj.control.layout import (
     M_EULER,
     M_OMEGA,
     M_POS,
@@ -69,7 +70,10 @@ from controllers.compiled.layout import (
     R_YAW,
     R_YAW_RATE,
 )
-from controllers.pid import CascadedPID
+
+#: The class whose law this kernel is; the compiled path refuses to fly it for any other
+#: class (uav_mj.control.kernel.kernel_module), e.g. a copy of that class's file.
+MIRRORS = "controllers.pid:CascadedPID"
 
 __all__ = ["P_N", "S_N", "pack", "step", "unpack"]
 

@@ -73,7 +73,8 @@ from controllers.compiled._smc import (
     wrap,
     write_surfaces,
 )
-from controllers.compiled.layout import (
+from controllers.rgftsmc import RGFTSMC
+from uav_mj.control.layout import (
     A_DIAG,
     A_EST_GAIN,
     A_OR_BIAS,
@@ -86,8 +87,11 @@ from controllers.compiled.layout import (
     R_VEL,
     R_YAW,
 )
-from controllers.rgftsmc import RGFTSMC
 from uav_mj.errors import ConfigError
+
+#: The class whose law this kernel is; the compiled path refuses to fly it for any other
+#: class (uav_mj.control.kernel.kernel_module), e.g. a copy of that class's file.
+MIRRORS = "controllers.rgftsmc:RGFTSMC"
 
 __all__ = ["KNOWLEDGE_CODES", "P_N", "S_N", "pack", "step"]
 

@@ -1,6 +1,6 @@
 """One whole :meth:`EKFBank.step <controllers.observers.ekf_bank.EKFBank.step>` as a numba function.
 
-The compiled flight path (``controllers/compiled/layout.py``) runs the control callback as a
+The compiled flight path (``uav_mj/control/layout.py``) runs the control callback as a
 numba ``cfunc``, so the observer bank must step without any Python. :func:`step` does one
 complete ``EKFBank.step(t, meas, thrust_cmd)`` with the semantics of the bank's ``"numba"``
 backend, allocation-free, on two flat float64 arrays built by :func:`pack`:
@@ -123,7 +123,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numba import njit
 
-from controllers.compiled.layout import NU_MAX
 from controllers.observers import _kernel
 from controllers.observers._kernel import (
     NO_CHANGE,
@@ -135,7 +134,12 @@ from controllers.observers._kernel import (
     pairwise_sum_into,
 )
 from controllers.observers.decision import FAILURE, GAIN_FAULT, HEALTHY
+from uav_mj.control.layout import NU_MAX
 from uav_mj.types import CLASS_NAMES, Diagnosis
+
+#: The class whose law this kernel is; the compiled path refuses to fly it for any other
+#: class (uav_mj.control.kernel.kernel_module), e.g. a copy of that class's file.
+MIRRORS = "controllers.observers.ekf_bank:EKFBank"
 
 if TYPE_CHECKING:
     from controllers.observers.ekf_bank import EKFBank
@@ -478,7 +482,7 @@ def diagnosis(P: np.ndarray, diag_out: np.ndarray) -> Diagnosis:
 def step(P, S, t, meas, u, diag_out, tel_out):
     """One ``EKFBank.step(t, meas, u)`` in place on ``S`` (numba backend semantics).
 
-    ``meas`` float64[19] (controllers/compiled/layout.py M_*), ``u`` float64[≥ nu] the commands
+    ``meas`` float64[19] (uav_mj/control/layout.py M_*), ``u`` float64[≥ nu] the commands
     applied since the last call; writes ``diag_out[:2 nu + 1]`` [est_gain (nu), fault_class
     (nu), isolated (−1: none)] and ``tel_out[:3 nu]`` (``telemetry_names`` order). Longer
     buffers (NU_MAX-sized) are fine: only the first entries are used. No allocation.

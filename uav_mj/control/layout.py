@@ -1,18 +1,12 @@
-"""Array layouts shared by the compiled flight path and the compiled controller kernels.
+"""The array layouts of the controller contract: what a compiled law reads and writes.
 
-The compiled path (``uav_mj/fastpath.py``) runs the whole control callback in machine code: a
-numba ``cfunc`` installed as MuJoCo's ``mjcb_control``. A controller that wants to fly there
-provides, next to its Python class, a kernel module in this package with
-
-``pack(ctrl) -> (P, S0)``
-    from a constructed (and reset) Python controller: ``P`` float64 parameters (constant for the
-    flight), ``S0`` float64 state right after ``ctrl.reset()``.
-``step(P, S, meas, ref, aux, out) -> None``
-    ``@njit(cache=True)``; one ``compute`` of the Python class, state ``S`` updated in place.
-
-Every array is float64 and 1-D. The layouts below are the only contract between the two
-sides; the Python classes stay the reference implementation and the kernels are tested equal
-to them (``tests/test_compiled_*.py``).
+A compiled law (:class:`uav_mj.control.KernelController`) is one ``@njit`` function
+``step(P, S, meas, ref, aux, out)`` over float64 1-D arrays. The Python callback calls it
+through the class's ``compute``; the compiled callback (:mod:`uav_mj.fastpath`) calls the same
+machine code from MuJoCo's ``mjcb_control``. These offsets are the only contract between a law
+and the two callbacks: ``meas`` is the sensor buffer (:data:`uav_mj.sensors.MEAS_LAYOUT`),
+``ref`` a :class:`~uav_mj.types.ReferenceSample`, ``aux`` the time and the fault knowledge the
+scenario grants, ``out`` the command, desired attitude and telemetry.
 """
 
 from __future__ import annotations

@@ -16,8 +16,11 @@ the scenario grants it), then called at its own rate::
         def reset(self) -> None: ...
         def compute(self, t, meas, ref, diag) -> np.ndarray: ...
 
-and one line in :mod:`controllers.registry`. See ``controllers/README.md`` and
-``controllers/template.py``.
+named in a scenario as ``"module:Class"`` or registered under a name through the entry-point
+group ``uav_mj.controllers`` (:mod:`uav_mj.control.registry`). Such a class flies on the Python
+callback; a law written once as the compiled ``step`` of a
+:class:`~uav_mj.control.kernel.KernelController` flies on both (``controllers/template.py``,
+``controllers/README.md``).
 
 A controller sees only ``meas`` (sensors, with noise), ``ref`` (the reference), ``diag`` (the
 observer bank's estimates, when a bank runs) and its context. It never holds the live model and

@@ -16,6 +16,18 @@ q/p factor of the surface derivative and writes ė^{q/p−1}; the derivative is 
 effect): drag, the motor lag and every other mismatch are left to the D bound, as in the
 paper. The controller therefore runs unchanged on any airframe (rotor or wrench kind): it only
 reads mass, gravity, inertia and the actuator limits.
+
+The law is written once, in :func:`step` (a :class:`~uav_mj.control.KernelController`): the
+Python and the compiled callback both run it. ``P`` (float64, ``P_N``)::
+
+    0 .. CASCADE_N-1     cascade block of controllers.smc (constants, 6 channel blocks)
+    F_D .. F_D+5         D bound per channel x, y, z, φ, θ, ψ (FTSMC.D)
+
+``S`` (float64, ``S_N`` = 12): the four desired-attitude filters of :mod:`controllers.smc`
+(φ̇_d, θ̇_d, φ̈_d, θ̈_d; ``prev, y, started`` each). The sliding variables are outputs only
+(telemetry), not state. ``out``: ``O_CMD..O_CMD+3`` the clipped wrench ``[Fz, τx, τy, τz]``,
+``O_RPY`` desired_rpy, ``O_TEL..O_TEL+5`` telemetry ``s_x, s_y, s_z, s_roll, s_pitch, s_yaw``.
+``t``, ``aux`` and the diagnosis are not read (FTSMC ignores knowledge and diag).
 """
 
 from __future__ import annotations
@@ -25,20 +37,44 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from numba import njit
 
 from controllers.smc import (
+    CASCADE_N,
+    CASCADE_S_N,
+    K_A1,
+    K_A2,
+    K_A3,
+    K_CPHI,
+    K_CPSI,
+    K_CTH,
+    K_CX,
+    K_CY,
+    K_CZ,
+    K_G,
+    K_IXX,
+    K_IYY,
+    K_IZZ,
     CascadeBase,
     SlidingChannel,
+    attitude_command,
+    attitude_reference,
+    channel_law,
     check_positive,
     check_range,
-    switching_function,
+    clip_wrench,
+    put,
+    sensed_state,
+    switching_code,
     triple,
+    unpack_surfaces,
     wrap,
+    write_surfaces,
 )
 from uav_mj.config import rng
 from uav_mj.control.controller import ControllerContext
+from uav_mj.control.layout import R_ACC, R_POS, R_VEL, R_YAW
 from uav_mj.errors import ConfigError
-from uav_mj.types import Diagnosis, Measurement, ReferenceSample
 
 Gain = float | tuple[float, float, float]
 
@@ -120,30 +156,24 @@ class FTSMC(CascadeBase):
     """Seed 002 cascade FTSMC; ``compute`` returns ``[Fz, τx, τy, τz]`` (N, N·m, body axes).
 
     Knowledge: none needed (``ctx.knowledge`` is ignored; the disturbance bounds are the gains
-    ``D_pos``, ``D_att``, as in the paper). ``diag`` is ignored.
+    ``D_pos``, ``D_att``, as in the paper). ``diag`` is ignored. After a flight ``channels[i].s``
+    holds the last surface values.
     """
 
     name = "ftsmc"
     output = "wrench"
-    #: compiled twin for the fast flight path (uav_mj/fastpath.py), tested equal to compute
-    kernel = "controllers.compiled.ftsmc"
+    kernel = __name__  # this module's pack/step/unpack are the law
     Gains = FTSMCGains
+    telemetry_names = ("s_x", "s_y", "s_z", "s_roll", "s_pitch", "s_yaw")
 
     def __init__(self, ctx: ControllerContext, gains: FTSMCGains | None = None):
         gains = FTSMCGains() if gains is None else gains
-        self.ctx = ctx
-        self.gains = gains
-        self._init_cascade(
-            ctx.params,
-            ctx.dt,
-            gains.max_tilt,
-            gains.attitude_derivative,
-            gains.deriv_tau,
-            ("s_x", "s_y", "s_z", "s_roll", "s_pitch", "s_yaw"),
-        )
-        switching_function(gains.switching, 1.0)  # name check first: clear message
+        self._init_cascade(ctx, gains, ctx.dt, gains.max_tilt, gains.attitude_derivative,
+                           gains.deriv_tau)
+        switching_code(gains.switching, 1.0)  # name check first: clear message
         self.channels = self._group(gains, "pos") + self._group(gains, "att")
         self.D = triple(gains.D_pos, "D_pos") + triple(gains.D_att, "D_att")
+        self._bind()  # pack now: what the kernel cannot run is refused at construction
 
     @staticmethod
     def _group(g: FTSMCGains, grp: str) -> tuple[SlidingChannel, ...]:
@@ -166,39 +196,51 @@ class FTSMC(CascadeBase):
             for i in range(3)
         )
 
-    def reset(self) -> None:
-        self._reset_cascade()
-        for c in self.channels:
-            c.s = 0.0
 
-    def compute(
-        self, t: float, meas: Measurement, ref: ReferenceSample, diag: Diagnosis | None = None
-    ) -> np.ndarray:
-        """One control step (seed 002 eqs. 19, 26–29)."""
-        x, y, z, vx, vy, vz, phi, th, psi, dphi, dth, dpsi, _, _, _ = self.state(meas)
-        xd, yd, zd = ref.pos_w.tolist()
-        vxd, vyd, vzd = ref.vel_w.tolist()
-        axd, ayd, azd = ref.acc_w.tolist()
-        cx, cy, cz, cphi, cth, cpsi = self.channels
-        Dx, Dy, Dz, Dphi, Dth, Dpsi = self.D
-        # position loop, eq. 10: ẍ = U_x (+Δf + d), b = 1, f = 0
-        Ux = cx.law(x - xd, vx - vxd, axd, 0.0, 1.0, Dx)
-        Uy = cy.law(y - yd, vy - vyd, ayd, 0.0, 1.0, Dy)
-        Uz = cz.law(z - zd, vz - vzd, azd, 0.0, 1.0, Dz)
-        # eq. 28 (with our tilt limit)
-        psi_d = float(ref.yaw)
-        UF, phi_d, th_d, _, _, _ = self.attitude_command(Ux, Uy, Uz + self.g, psi_d)
-        dphi_d, dth_d, dpsi_d, ddphi_d, ddth_d, ddpsi_d = self.attitude_reference(phi_d, th_d, ref)
-        # attitude loop, eq. 11: φ̈ = a1 θ̇ψ̇ + τx/Ixx (+Δf + d)
-        tx = cphi.law(phi - phi_d, dphi - dphi_d, ddphi_d, self.a1 * dth * dpsi, 1.0 / self.Ixx,
-                      Dphi)
-        ty = cth.law(th - th_d, dth - dth_d, ddth_d, self.a2 * dphi * dpsi, 1.0 / self.Iyy, Dth)
-        tz = cpsi.law(wrap(psi - psi_d), dpsi - dpsi_d, ddpsi_d, self.a3 * dphi * dth,
-                      1.0 / self.Izz, Dpsi)
-        tel = self.telemetry
-        tel[0], tel[1], tel[2] = cx.s, cy.s, cz.s
-        tel[3], tel[4], tel[5] = cphi.s, cth.s, cpsi.s
-        rpy = self.desired_rpy
-        rpy[0], rpy[1], rpy[2] = phi_d, th_d, psi_d
-        return self.clip_wrench(UF, tx, ty, tz)
+F_D = CASCADE_N
+P_N = F_D + 6
+S_N = CASCADE_S_N
 
+
+def pack(ctrl: FTSMC) -> tuple[np.ndarray, np.ndarray]:
+    """``(P, S0)`` from a constructed FTSMC (module docstring); ``S0``: filters not started.
+    Raises :class:`ConfigError` on a value the kernel cannot run (not finite)."""
+    P = np.zeros(P_N)
+    ctrl.pack_cascade(P)
+    if len(ctrl.D) != 6:
+        raise ConfigError(f"expected 6 D bounds, got {ctrl.D!r}", key="D")
+    for j, v in enumerate(ctrl.D):
+        put(P, F_D + j, v, "D_pos" if j < 3 else "D_att")
+    return P, np.zeros(S_N)
+
+
+def unpack(ctrl: FTSMC, S: np.ndarray, out: np.ndarray) -> None:
+    """The last step's surfaces, desired attitude and telemetry into the object."""
+    unpack_surfaces(ctrl, out)
+
+
+@njit(cache=True)
+def step(P: np.ndarray, S: np.ndarray, meas: np.ndarray, ref: np.ndarray, aux: np.ndarray,
+         out: np.ndarray) -> None:
+    """One control step (seed 002 eqs. 19, 26–29); ``S`` updated in place, results in ``out``."""
+    x, y, z, vx, vy, vz, phi, th, psi, dphi, dth, dpsi, _, _, _ = sensed_state(meas)
+    xd, yd, zd = ref[R_POS], ref[R_POS + 1], ref[R_POS + 2]
+    vxd, vyd, vzd = ref[R_VEL], ref[R_VEL + 1], ref[R_VEL + 2]
+    axd, ayd, azd = ref[R_ACC], ref[R_ACC + 1], ref[R_ACC + 2]
+    # position loop, eq. 10: ẍ = U_x (+Δf + d), b = 1, f = 0
+    Ux, sx = channel_law(P, K_CX, x - xd, vx - vxd, axd, 0.0, 1.0, P[F_D], 0.0, 0.0)
+    Uy, sy = channel_law(P, K_CY, y - yd, vy - vyd, ayd, 0.0, 1.0, P[F_D + 1], 0.0, 0.0)
+    Uz, sz = channel_law(P, K_CZ, z - zd, vz - vzd, azd, 0.0, 1.0, P[F_D + 2], 0.0, 0.0)
+    # eq. 28 (with our tilt limit)
+    psi_d = ref[R_YAW]
+    UF, phi_d, th_d, _, _, _ = attitude_command(P, Ux, Uy, Uz + P[K_G], psi_d)
+    dphi_d, dth_d, dpsi_d, ddphi_d, ddth_d, ddpsi_d = attitude_reference(P, S, phi_d, th_d, ref)
+    # attitude loop, eq. 11: φ̈ = a1 θ̇ψ̇ + τx/Ixx (+Δf + d)
+    tx, sphi = channel_law(P, K_CPHI, phi - phi_d, dphi - dphi_d, ddphi_d,
+                           P[K_A1] * dth * dpsi, 1.0 / P[K_IXX], P[F_D + 3], 0.0, 0.0)
+    ty, sth = channel_law(P, K_CTH, th - th_d, dth - dth_d, ddth_d, P[K_A2] * dphi * dpsi,
+                          1.0 / P[K_IYY], P[F_D + 4], 0.0, 0.0)
+    tz, spsi = channel_law(P, K_CPSI, wrap(psi - psi_d), dpsi - dpsi_d, ddpsi_d,
+                           P[K_A3] * dphi * dth, 1.0 / P[K_IZZ], P[F_D + 5], 0.0, 0.0)
+    write_surfaces(out, sx, sy, sz, sphi, sth, spsi, phi_d, th_d, psi_d)
+    clip_wrench(P, UF, tx, ty, tz, out)

@@ -12,7 +12,48 @@ flies the 0.625 kg quad, the 7.5 kg hex and the 2 kg wrench benchmark.
 * Rate loop (PI) → torques ``τ = I (k_p e_ω + k_i ∫e_ω) + ω × I ω``.
 
 Integrators are clamped and the position integrator runs only within ``i_pos_zone`` of
-the reference (anti-windup on large steps). Plain floats and ``math`` in the per-step code.
+the reference (anti-windup on large steps).
+
+The law is written once, as :func:`step` (the one-law form of :mod:`controllers.template`):
+:meth:`CascadedPID.compute` and the compiled callback both run it. Output ``"wrench"``:
+``out[O_CMD:O_CMD + 4]`` = [Fz, τx, τy, τz]; ``out[O_RPY:O_RPY + 3]`` = ``desired_rpy``;
+``out[O_TEL:O_TEL + 6]`` = ``telemetry`` (``telemetry_names``). Its arithmetic keeps CPython's
+float semantics, so the traces recorded when the law was a Python ``compute`` are reproduced
+bit for bit:
+
+* Python's ``min``/``max`` of two floats are not IEEE ``fmin``/``fmax`` (a NaN argument is
+  returned or skipped depending on its position): :func:`~controllers.compiled._pymath.pmin`,
+  :func:`~controllers.compiled._pymath.pmax` reproduce them;
+* ``math.hypot`` in CPython is not libm's ``hypot`` (it is CPython's own correctly rounded
+  ``vector_norm``; numba calls libm, which differs in the last bit in ≈ 0.5 % of cases):
+  :func:`~controllers.compiled._pymath.py_hypot` is CPython 3.11's algorithm (the project's
+  interpreter; 3.12 rewrote it with ``fma``, which may round differently in rare cases).
+
+Parameter vector ``P`` (float64, ``P_N``), made by :func:`pack`:
+
+=============  ====  ==============================================
+offset         size  content
+=============  ====  ==============================================
+P_DT           1     control period dt, s
+P_M            1     nominal mass, kg
+P_GRAV         1     gravity, m/s²
+P_I            3     diag(inertia) Ix, Iy, Iz, kg·m²
+P_FMAX         1     f_max = B4[0] · ctrl_max, N
+P_KP_POS       3     kp_pos
+P_KD_POS       3     kd_pos
+P_KI_POS       3     ki_pos
+P_I_POS_LIM    1     i_pos_limit
+P_I_POS_ZONE   1     i_pos_zone
+P_KP_ATT       3     kp_att
+P_KP_RATE      3     kp_rate
+P_KI_RATE      3     ki_rate
+P_I_RATE_LIM   1     i_rate_limit
+P_TMAX         1     tan(radians(max_tilt_deg))
+P_MAX_RATE     1     max_rate
+=============  ====  ==============================================
+
+State vector ``S`` (float64, ``S_N``): ``S_I_POS`` (3) the position integrator ``i_pos``,
+``S_I_RATE`` (3) the rate integrator ``i_rate``; both zero after ``reset()``.
 """
 
 from __future__ import annotations
@@ -21,10 +62,28 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
+from controllers.compiled._pymath import pmax, pmin, py_hypot
 from uav_mj.config import rng
+from uav_mj.control import KernelController
 from uav_mj.control.controller import ControllerContext
-from uav_mj.types import Diagnosis, Measurement, ReferenceSample
+from uav_mj.control.layout import (
+    M_EULER,
+    M_OMEGA,
+    M_POS,
+    M_VEL,
+    O_CMD,
+    O_RPY,
+    O_TEL,
+    R_ACC,
+    R_POS,
+    R_VEL,
+    R_YAW,
+    R_YAW_RATE,
+)
+
+__all__ = ["P_N", "S_N", "CascadedPID", "PIDGains", "pack", "step", "unpack"]
 
 
 @dataclass(frozen=True)
@@ -44,109 +103,170 @@ class PIDGains:
     max_rate: float = field(default=6.0, metadata=rng(gt=0, doc="rad/s"))
 
 
-class CascadedPID:
+class CascadedPID(KernelController):
+    """The cascaded PID; its law is this module's :func:`step`."""
+
     name = "pid"
     output = "wrench"
-    #: compiled twin for the fast flight path (uav_mj/fastpath.py), tested equal to compute
-    kernel = "controllers.compiled.pid"
+    kernel = __name__  # this module's pack/step/unpack are the law
     Gains = PIDGains
     telemetry_names = ("a_des_x", "a_des_y", "a_des_z", "rate_des_p", "rate_des_q", "rate_des_r")
 
     def __init__(self, ctx: ControllerContext, gains: PIDGains):
-        self.ctx = ctx
-        self.g = gains
+        super().__init__(ctx, gains)
         p = ctx.params
         self.m = p.mass
         self.grav = p.gravity
         self.I = [float(v) for v in np.diag(p.inertia)]
         self.dt = ctx.dt
         self.f_max = float(p.B4[0] @ p.ctrl_max)
-        self.telemetry = np.zeros(len(self.telemetry_names))
-        self.desired_rpy = np.zeros(3)
-        self._w = np.zeros(4)
         self.reset()
 
-    def reset(self) -> None:
-        self.i_pos = [0.0, 0.0, 0.0]
-        self.i_rate = [0.0, 0.0, 0.0]
-        self.desired_rpy[:] = 0.0
-        self.telemetry[:] = 0.0
+    @property
+    def i_pos(self) -> list[float]:
+        """Position integrator (m/s², the clamped ∑ k_i e dt per axis), current."""
+        return self._S[S_I_POS:S_I_POS + 3].tolist()
 
-    def compute(
-        self, t: float, meas: Measurement, ref: ReferenceSample, diag: Diagnosis | None
-    ) -> np.ndarray:
-        g = self.g
-        dt = self.dt
-        # .tolist(): Python floats are ~5× cheaper than NumPy scalars in scalar arithmetic
-        px, py, pz = meas.pos_w.tolist()
-        vx, vy, vz = meas.vel_w.tolist()
-        rx, ry, rz = ref.pos_w.tolist()
-        rvx, rvy, rvz = ref.vel_w.tolist()
-        rax, ray, raz = ref.acc_w.tolist()
-        ex, ey, ez = rx - px, ry - py, rz - pz
-        lim = g.i_pos_limit
-        ip = self.i_pos
-        kp, kd, ki = g.kp_pos, g.kd_pos, g.ki_pos
-        zone = g.i_pos_zone
-        if abs(ex) < zone:
-            ip[0] = min(lim, max(-lim, ip[0] + ki[0] * ex * dt))
-        if abs(ey) < zone:
-            ip[1] = min(lim, max(-lim, ip[1] + ki[1] * ey * dt))
-        if abs(ez) < zone:
-            ip[2] = min(lim, max(-lim, ip[2] + ki[2] * ez * dt))
-        ax = rax + kp[0] * ex + kd[0] * (rvx - vx) + ip[0]
-        ay = ray + kp[1] * ey + kd[1] * (rvy - vy) + ip[1]
-        az = raz + kp[2] * ez + kd[2] * (rvz - vz) + ip[2]
-        # limit the tilt the horizontal demand implies
-        azg = max(az + self.grav, 0.2 * self.grav)
-        tmax = math.tan(math.radians(g.max_tilt_deg))
-        h = math.hypot(ax, ay)
-        if h > tmax * azg:
-            s = tmax * azg / h
-            ax, ay = ax * s, ay * s
-        yaw_d = ref.yaw
-        cy, sy = math.cos(yaw_d), math.sin(yaw_d)
-        norm = math.sqrt(ax * ax + ay * ay + azg * azg)
-        # seed 002 eq. 28 with accelerations (Ux = ax, ...)
-        roll_d = math.asin(max(-1.0, min(1.0, (ax * sy - ay * cy) / norm)))
-        pitch_d = math.atan2(ax * cy + ay * sy, azg)
-        roll, pitch, yaw = meas.euler_rpy.tolist()
-        # thrust along the measured body z: project m (a_d + g e_z)
-        cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
-        cyaw, syaw = math.cos(yaw), math.sin(yaw)
-        zb = (cr * sp * cyaw + sr * syaw, cr * sp * syaw - sr * cyaw, cr * cp)
-        fz = self.m * (ax * zb[0] + ay * zb[1] + azg * zb[2])
-        fz = min(max(fz, 0.0), self.f_max)
+    @property
+    def i_rate(self) -> list[float]:
+        """Rate integrator (rad/s², per axis), current."""
+        return self._S[S_I_RATE:S_I_RATE + 3].tolist()
 
-        ka = g.kp_att
-        e_r = roll_d - roll
-        e_p = pitch_d - pitch
-        e_y = math.atan2(math.sin(yaw_d - yaw), math.cos(yaw_d - yaw))
-        mr = g.max_rate
-        # Euler-rate demand mapped to body rates (small-angle T⁻¹ ≈ I, plus the yaw coupling)
-        pd = min(mr, max(-mr, ka[0] * e_r)) - sp * (ref.yaw_rate)
-        qd = min(mr, max(-mr, ka[1] * e_p))
-        rd = min(mr, max(-mr, ka[2] * e_y + ref.yaw_rate))
-        p, q, r = meas.omega_b.tolist()
-        kr, kir = g.kp_rate, g.ki_rate
-        ir = self.i_rate
-        lim = g.i_rate_limit
-        ep, eq, er = pd - p, qd - q, rd - r
-        ir[0] = min(lim, max(-lim, ir[0] + kir[0] * ep * dt))
-        ir[1] = min(lim, max(-lim, ir[1] + kir[1] * eq * dt))
-        ir[2] = min(lim, max(-lim, ir[2] + kir[2] * er * dt))
-        Ix, Iy, Iz = self.I
-        # gyroscopic term ω × Iω
-        gx = q * r * (Iz - Iy)
-        gy = p * r * (Ix - Iz)
-        gz = p * q * (Iy - Ix)
-        w = self._w
-        w[0] = fz
-        w[1] = Ix * (kr[0] * ep + ir[0]) + gx
-        w[2] = Iy * (kr[1] * eq + ir[1]) + gy
-        w[3] = Iz * (kr[2] * er + ir[2]) + gz
-        dr = self.desired_rpy
-        dr[0], dr[1], dr[2] = roll_d, pitch_d, yaw_d
-        tl = self.telemetry
-        tl[0], tl[1], tl[2], tl[3], tl[4], tl[5] = ax, ay, az, pd, qd, rd
-        return w
+
+P_DT = 0
+P_M = 1
+P_GRAV = 2
+P_I = 3
+P_FMAX = 6
+P_KP_POS = 7
+P_KD_POS = 10
+P_KI_POS = 13
+P_I_POS_LIM = 16
+P_I_POS_ZONE = 17
+P_KP_ATT = 18
+P_KP_RATE = 21
+P_KI_RATE = 24
+P_I_RATE_LIM = 27
+P_TMAX = 28
+P_MAX_RATE = 29
+P_N = 30
+
+S_I_POS = 0
+S_I_RATE = 3
+S_N = 6
+
+
+def pack(ctrl: CascadedPID) -> tuple[np.ndarray, np.ndarray]:
+    """``(P, S0)`` of a :class:`CascadedPID`: its constants, and the zero integrators."""
+    if not isinstance(ctrl, CascadedPID):
+        raise TypeError(f"pack needs a CascadedPID, got {type(ctrl).__name__}")
+    g = ctrl.g
+    P = np.zeros(P_N)
+    P[P_DT] = ctrl.dt
+    P[P_M] = ctrl.m
+    P[P_GRAV] = ctrl.grav
+    P[P_I : P_I + 3] = ctrl.I
+    P[P_FMAX] = ctrl.f_max
+    P[P_KP_POS : P_KP_POS + 3] = g.kp_pos
+    P[P_KD_POS : P_KD_POS + 3] = g.kd_pos
+    P[P_KI_POS : P_KI_POS + 3] = g.ki_pos
+    P[P_I_POS_LIM] = g.i_pos_limit
+    P[P_I_POS_ZONE] = g.i_pos_zone
+    P[P_KP_ATT : P_KP_ATT + 3] = g.kp_att
+    P[P_KP_RATE : P_KP_RATE + 3] = g.kp_rate
+    P[P_KI_RATE : P_KI_RATE + 3] = g.ki_rate
+    P[P_I_RATE_LIM] = g.i_rate_limit
+    # evaluated once here with Python's math, not every step (the same value)
+    P[P_TMAX] = math.tan(math.radians(g.max_tilt_deg))
+    P[P_MAX_RATE] = g.max_rate
+    return P, np.zeros(S_N)
+
+
+def unpack(ctrl: CascadedPID, S: np.ndarray, out: np.ndarray | None = None) -> None:
+    """A kernel state flown elsewhere (the compiled callback) becomes the controller's own:
+    ``i_pos``, ``i_rate``, ``desired_rpy``, ``telemetry`` read it and ``compute`` continues."""
+    ctrl.adopt(S, out)
+
+
+@njit(cache=True)
+def step(P, S, meas, ref, aux, out) -> None:
+    """One control step; ``S`` updated in place, results in ``out``."""
+    dt = P[P_DT]
+    px, py, pz = meas[M_POS], meas[M_POS + 1], meas[M_POS + 2]
+    vx, vy, vz = meas[M_VEL], meas[M_VEL + 1], meas[M_VEL + 2]
+    rx, ry, rz = ref[R_POS], ref[R_POS + 1], ref[R_POS + 2]
+    rvx, rvy, rvz = ref[R_VEL], ref[R_VEL + 1], ref[R_VEL + 2]
+    rax, ray, raz = ref[R_ACC], ref[R_ACC + 1], ref[R_ACC + 2]
+    # --- position PID + reference feed-forward → desired acceleration a_d
+    ex, ey, ez = rx - px, ry - py, rz - pz
+    lim = P[P_I_POS_LIM]
+    zone = P[P_I_POS_ZONE]
+    # anti-windup: integrate only within i_pos_zone of the reference, clamp to ±i_pos_limit
+    if abs(ex) < zone:
+        S[S_I_POS] = pmin(lim, pmax(-lim, S[S_I_POS] + P[P_KI_POS] * ex * dt))
+    if abs(ey) < zone:
+        S[S_I_POS + 1] = pmin(lim, pmax(-lim, S[S_I_POS + 1] + P[P_KI_POS + 1] * ey * dt))
+    if abs(ez) < zone:
+        S[S_I_POS + 2] = pmin(lim, pmax(-lim, S[S_I_POS + 2] + P[P_KI_POS + 2] * ez * dt))
+    ax = rax + P[P_KP_POS] * ex + P[P_KD_POS] * (rvx - vx) + S[S_I_POS]
+    ay = ray + P[P_KP_POS + 1] * ey + P[P_KD_POS + 1] * (rvy - vy) + S[S_I_POS + 1]
+    az = raz + P[P_KP_POS + 2] * ez + P[P_KD_POS + 2] * (rvz - vz) + S[S_I_POS + 2]
+    # limit the tilt the horizontal demand implies (the vertical part never below 0.2 g)
+    grav = P[P_GRAV]
+    azg = pmax(az + grav, 0.2 * grav)
+    tmax = P[P_TMAX]
+    h = py_hypot(ax, ay)
+    if h > tmax * azg:
+        s = tmax * azg / h
+        ax, ay = ax * s, ay * s
+    yaw_d = ref[R_YAW]
+    cy, sy = math.cos(yaw_d), math.sin(yaw_d)
+    norm = math.sqrt(ax * ax + ay * ay + azg * azg)
+    # seed 002 eq. 28 with accelerations (Ux = ax, ...)
+    roll_d = math.asin(pmax(-1.0, pmin(1.0, (ax * sy - ay * cy) / norm)))
+    pitch_d = math.atan2(ax * cy + ay * sy, azg)
+    roll, pitch, yaw = meas[M_EULER], meas[M_EULER + 1], meas[M_EULER + 2]
+    # thrust along the measured body z: project m (a_d + g e_z), clipped to [0, f_max]
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+    cyaw, syaw = math.cos(yaw), math.sin(yaw)
+    zb0 = cr * sp * cyaw + sr * syaw
+    zb1 = cr * sp * syaw - sr * cyaw
+    zb2 = cr * cp
+    fz = P[P_M] * (ax * zb0 + ay * zb1 + azg * zb2)
+    fz = pmin(pmax(fz, 0.0), P[P_FMAX])
+
+    # --- attitude P (yaw error wrapped) → desired body rates, limited to ±max_rate
+    e_r = roll_d - roll
+    e_p = pitch_d - pitch
+    e_y = math.atan2(math.sin(yaw_d - yaw), math.cos(yaw_d - yaw))
+    mr = P[P_MAX_RATE]
+    yaw_rate = ref[R_YAW_RATE]
+    # Euler-rate demand mapped to body rates (small-angle T⁻¹ ≈ I, plus the yaw coupling)
+    pd = pmin(mr, pmax(-mr, P[P_KP_ATT] * e_r)) - sp * (yaw_rate)
+    qd = pmin(mr, pmax(-mr, P[P_KP_ATT + 1] * e_p))
+    rd = pmin(mr, pmax(-mr, P[P_KP_ATT + 2] * e_y + yaw_rate))
+    # --- rate PI (integrator clamped to ±i_rate_limit): τ = I (k_p e_ω + k_i ∫e_ω) + ω × Iω
+    p, q, r = meas[M_OMEGA], meas[M_OMEGA + 1], meas[M_OMEGA + 2]
+    lim = P[P_I_RATE_LIM]
+    ep, eq, er = pd - p, qd - q, rd - r
+    S[S_I_RATE] = pmin(lim, pmax(-lim, S[S_I_RATE] + P[P_KI_RATE] * ep * dt))
+    S[S_I_RATE + 1] = pmin(lim, pmax(-lim, S[S_I_RATE + 1] + P[P_KI_RATE + 1] * eq * dt))
+    S[S_I_RATE + 2] = pmin(lim, pmax(-lim, S[S_I_RATE + 2] + P[P_KI_RATE + 2] * er * dt))
+    Ix, Iy, Iz = P[P_I], P[P_I + 1], P[P_I + 2]
+    # gyroscopic term ω × Iω
+    gx = q * r * (Iz - Iy)
+    gy = p * r * (Ix - Iz)
+    gz = p * q * (Iy - Ix)
+    out[O_CMD] = fz
+    out[O_CMD + 1] = Ix * (P[P_KP_RATE] * ep + S[S_I_RATE]) + gx
+    out[O_CMD + 2] = Iy * (P[P_KP_RATE + 1] * eq + S[S_I_RATE + 1]) + gy
+    out[O_CMD + 3] = Iz * (P[P_KP_RATE + 2] * er + S[S_I_RATE + 2]) + gz
+    out[O_RPY] = roll_d
+    out[O_RPY + 1] = pitch_d
+    out[O_RPY + 2] = yaw_d
+    out[O_TEL] = ax
+    out[O_TEL + 1] = ay
+    out[O_TEL + 2] = az
+    out[O_TEL + 3] = pd
+    out[O_TEL + 4] = qd
+    out[O_TEL + 5] = rd

@@ -1,66 +1,63 @@
-"""Reconfigurable control allocation of seed 001 §3.2 (eqs. 20–27), generic over ``nu`` rotors.
+"""A Python handle on seed 001's reconfigurable control allocation (§3.2, eqs. 20–27).
 
-Notation. Our actuators take rotor thrust (N); the fault layer applies ``thrust_i = g_i × u_i``.
-Seed 001's lift factor ratio k̂_i / k̄_i is the estimated gain ĝ_i, its K̂ = diag(ĝ), and its
-Ω_i² (rotor speed squared, the input) is our command u_i. The effectiveness matrix ``B4`` (rows
-Fz, τx, τy, τz, per newton of thrust) comes from :class:`uav_mj.params.NominalParams`; the
-paper's B (eq. 21) is ``J⁻¹ B4[1:]`` (angular acceleration per newton), which only rescales rows.
-
-Modes
------
-``nominal`` / ``gain_fault``
-    Pseudo-inverse allocation with the estimated gains (eq. 22). Default
-    ``weighting="scaled"``: u = (B4 diag(ĝ))⁺ w, the minimum-norm command that produces w with the
-    degraded rotors (a weak rotor gets a share ∝ ĝ², it is unloaded). ``weighting="paper"``: eq. 22
-    as printed, u = diag(ĝ)⁻¹ B4⁺ w (the healthy thrust distribution, each command scaled up by
-    1/ĝ: the weak rotor is driven towards saturation). Both give B4 diag(ĝ) u = w exactly when
-    nothing saturates. Commands are then clipped to ``[ctrl_min, ctrl_max]``.
-    Saturation-equivalent gain (eq. 23): a rotor that cannot reach its command acts as
-    ``k̃_i = ĝ_i u_applied,i / u_cmd,i``; ξ̂ = ‖I − K̃ K̂⁻¹‖₂ = max_i |1 − u_applied,i / u_cmd,i|.
-``rotor_off``
-    A failed (or switched-off) rotor's column is removed: B is 4 × (nu − 1) (eq. 25).
-``yaw_dropped``
-    When removing the rotor leaves another near zero or negative thrust at hover (the opposite
-    rotor: seed 001 eq. 25 shows rotor 4 ≈ 0 when rotor 1 fails; in our tilted hex it is exactly
-    0, because the null space of the 4×5 matrix has no component on rotor 4), yaw is given up:
-    rows (Fz, τ_roll, τ_pitch) only, 3 × (nu − 1) (eq. 26), with roll/pitch expressed in a body
-    frame rotated about z_b so that x_b lies along the failed arm (eq. 27: B̄₃ₓ₅). The rotation
-    is orthogonal on the two torque rows, so the minimum-norm solution is the same as with the
-    unrotated rows; what the frame changes is how the controller splits its roll/pitch channels
-    (see :class:`controllers.backstepping.BacksteppingSMC`), which is what the paper uses it for
-    ("to avoid the asymmetry of B₃ₓ₅ in roll and pitch making the controller diverge").
-
-Stability criterion (eq. 24)
-----------------------------
-From V̇₂ = −‖σ‖ (‖Hα‖ − ρ̂ ξ̂ ρ̃ ‖A(z₂ − C z₁) + F − η̈_d + C ż₁‖) − ZᵀQZ ≤ 0: the switching term
-must dominate the allocation mismatch. The paper writes ρ̂ = √λmax(BᵀB), ρ̃ = √λmin(BᵀB); for a
-3 × 6 B the latter is literally 0, and the bound it comes from is ‖B (I − K̃K̂⁻¹) B⁺‖ ≤ ‖B‖ ξ̂ ‖B⁺‖,
-so we take ρ̃ = ‖B⁺‖ = 1 / σ_min(B): the criterion is ``‖Hα‖ ≥ cond(B) ξ̂ ‖demand‖`` with
-B = J⁻¹ B4[torque rows, active] diag(ĝ). :meth:`ReconfigAllocator.stability_ok` evaluates it; the
-controller switches a gain-faulted rotor off when it keeps failing.
+The allocation is part of the backstepping SMC's law and is written once, as ``@njit``
+functions in :mod:`controllers.backstepping` (its module docstring, "Reconfigurable allocation",
+documents the modes, eq. 22's two weightings, eq. 23 and our reading of eq. 24).
+:class:`ReconfigAllocator` calls those functions on a state of that law's layout: its own
+(``ReconfigAllocator(params, ...)``, to study the allocation alone) or a controller's
+(``BacksteppingSMC.alloc``, which reads and, through the methods, changes the state that
+controller flies with). It computes nothing itself.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from controllers.backstepping import (
+    MODES,
+    O_CMD,
+    P_GFB,
+    P_MING,
+    P_PAPER,
+    P_RTOL,
+    P_YDF,
+    P_YSEC,
+    S_ACTIVE,
+    S_COND,
+    S_EQUIV,
+    S_EST,
+    S_FAILED,
+    S_FC,
+    S_FRAME_ANGLE,
+    S_FS,
+    S_MODE,
+    S_NEV,
+    S_NFAILED,
+    S_U,
+    S_UCMD,
+    S_UG,
+    S_XI,
+    S_YAWDROP,
+    S_YAWFRAC,
+    _allocate,
+    _drop_yaw,
+    _eq24_rhs,
+    _fail,
+    _set_gains,
+    _trim_command,
+    _trim_margin,
+    _yaw_drop_needed,
+    condition_number,
+    pack_allocator,
+)
+from uav_mj.control.layout import A_EST_GAIN, AUX_N, OUT_N
 from uav_mj.errors import ConfigError
 from uav_mj.params import NominalParams
 
 __all__ = ["MODES", "ReconfigAllocator", "condition_number", "stability_criterion"]
 
-MODES = ("nominal", "gain_fault", "rotor_off", "yaw_dropped")
 
-
-def condition_number(B: np.ndarray) -> float:
-    """σ_max / σ_min of B (k, n), k ≤ n; inf if rank-deficient. ρ̂ ρ̃ of eq. 24 (module doc)."""
-    sv = np.linalg.svd(B, compute_uv=False)
-    return float(sv[0] / sv[-1]) if sv.size and sv[-1] > 0 else math.inf
-
-
-def stability_criterion(B_att: np.ndarray, xi_hat: float, h_alpha_norm: float,
+def stability_criterion(B_att: np.ndarray | None, xi_hat: float, h_alpha_norm: float,
                         demand_norm: float, cond: float | None = None
                         ) -> tuple[bool, float, float]:
     """Seed 001 eq. 24 as a test: ``(ok, lhs, rhs)`` with lhs = ‖Hα‖, rhs = cond(B) ξ̂ ‖demand‖.
@@ -68,311 +65,212 @@ def stability_criterion(B_att: np.ndarray, xi_hat: float, h_alpha_norm: float,
     ``B_att`` (k, n): angular acceleration per unit command of the active rotors (k = 3, or 2
     with yaw dropped). ``cond`` may be given to skip the SVD.
     """
-    if xi_hat <= 0:
+    if xi_hat <= 0:  # no saturation: the law's shortcut
         return True, float(h_alpha_norm), 0.0
     c = condition_number(B_att) if cond is None else cond
-    rhs = c * xi_hat * demand_norm
+    rhs = _eq24_rhs(float(c), float(xi_hat), float(demand_norm))
     return bool(h_alpha_norm >= rhs), float(h_alpha_norm), float(rhs)
 
 
 class ReconfigAllocator:
     """Seed 001 reconfiguring allocator: healthy / gain fault / rotor off / yaw dropped.
 
-    Parameters
+    Parameters (the allocator settings of :mod:`controllers.backstepping`)
     ----------
     params : NominalParams
         Nominal airframe (``B4``, ``ctrl_min/max``, ``inertia``, ``rotor_pos_b``, mass).
     weighting : {"scaled", "paper"}
-        ``(B diag ĝ)⁺`` or eq. 22 as printed ``diag(ĝ)⁻¹ B⁺`` (module docstring).
+        ``(B diag ĝ)⁺`` or eq. 22 as printed ``diag(ĝ)⁻¹ B⁺``.
     yaw_drop_fraction : float
         After a failure, yaw is dropped if the 4-row hover solution leaves an active rotor below
         this fraction of the mean hover thrust (or if the hover wrench is not reachable at all).
     gain_fault_beta : float
         β̂ from which the mode reads ``gain_fault`` (seed 001: 0.15).
     min_gain : float
-        Lower clip of the gains used for allocation (an active rotor at ĝ ≈ 0 should be failed).
+        Lower clip of the gains used for allocation.
     refresh_tol : float
-        The pseudo-inverse is recomputed only when a gain moved by more than this (5e-3: about
-        3σ of the bank's converged estimate noise, so it is not rebuilt on noise every step).
+        The pseudo-inverse is recomputed only when a gain moved by more than this.
     yaw_secondary : bool
-        With yaw dropped, use the yaw torque the caller still passes (e.g. a yaw-rate damping
-        demand) as a *secondary* objective, in the null space of the three kept rows, scaled
-        back so that no command leaves its limits (ours; the paper ignores yaw then, and the
-        craft spins up). Roll, pitch and thrust are never traded for it.
+        With yaw dropped, realise the τz passed in only in the null space of the three kept rows
+        and only as far as the limits allow (ours).
     """
 
     def __init__(self, params: NominalParams, weighting: str = "scaled",
                  yaw_drop_fraction: float = 0.05, gain_fault_beta: float = 0.15,
                  min_gain: float = 0.05, refresh_tol: float = 5e-3,
                  yaw_secondary: bool = False):
-        if weighting not in ("scaled", "paper"):
-            raise ConfigError(f"weighting must be 'scaled' or 'paper', got {weighting!r}",
-                              key="controller.gains.weighting")
-        B4 = np.asarray(params.B4, dtype=float)
-        if B4.shape[0] != 4:
-            raise ConfigError(f"params.B4 must have 4 rows, has shape {B4.shape}")
+        P, S = pack_allocator(params, weighting, yaw_drop_fraction, gain_fault_beta, min_gain,
+                              refresh_tol, yaw_secondary)
+        self._attach(params, P, S, S.copy())
+
+    @classmethod
+    def of(cls, ctrl) -> ReconfigAllocator:
+        """The allocator of a :class:`~controllers.backstepping.BacksteppingSMC`, on its state."""
+        al = cls.__new__(cls)
+        al._attach(ctrl.p, ctrl._P, ctrl._S, ctrl._S0)
+        return al
+
+    def _attach(self, params, P, S, S0) -> None:
         self.params = params
-        self.B4 = B4
-        self.nu = B4.shape[1]
-        self.weighting = weighting
-        self.yaw_drop_fraction = float(yaw_drop_fraction)
-        self.gain_fault_beta = float(gain_fault_beta)
-        self.min_gain = float(min_gain)
-        self.refresh_tol = float(refresh_tol)
-        self.yaw_secondary = bool(yaw_secondary)
-        self.Jinv = np.linalg.inv(np.asarray(params.inertia, dtype=float))
+        self.B4 = np.asarray(params.B4, dtype=float)
+        self.nu = self.B4.shape[1]
         self.ctrl_min = np.asarray(params.ctrl_min, dtype=float)
         self.ctrl_max = np.asarray(params.ctrl_max, dtype=float)
-        pos = np.asarray(params.rotor_pos_b, dtype=float)
-        self.azimuth = np.arctan2(pos[:, 1], pos[:, 0])
-        self.reset()
+        self._P, self._S, self._S0 = P, S, S0
+        self._aux = np.zeros(AUX_N)
+        self._out = np.zeros(OUT_N)
 
-    # -- state --------------------------------------------------------------------------------
-
-    def reset(self) -> None:
-        nu = self.nu
-        self.active = np.ones(nu, dtype=bool)
-        self.failed: list[int] = []
-        self.yaw_dropped = False
-        self.frame_angle = 0.0
-        self.est_gain = np.ones(nu)
-        self.u_cmd = np.zeros(nu)
-        self.u = np.zeros(nu)
-        self.equiv_gain = np.ones(nu)
-        self.xi_hat = 0.0
-        self._used_gain = np.ones(nu)
-        self.yaw_fraction = 0.0
-        self._rebuild()
-        self._update_mode()
+    # -- settings ------------------------------------------------------------------------------
+    @property
+    def weighting(self) -> str:
+        return "paper" if self._P[P_PAPER] != 0.0 else "scaled"
 
     @property
-    def used_gain(self) -> np.ndarray:
-        """Gains the allocation uses (ĝ clipped to ``min_gain``; 0 for removed rotors)."""
-        return self._ug.copy()
+    def yaw_secondary(self) -> bool:
+        return bool(self._P[P_YSEC])
+
+    @property
+    def yaw_drop_fraction(self) -> float:
+        return float(self._P[P_YDF])
+
+    @property
+    def gain_fault_beta(self) -> float:
+        return float(self._P[P_GFB])
+
+    @property
+    def min_gain(self) -> float:
+        return float(self._P[P_MING])
+
+    @property
+    def refresh_tol(self) -> float:
+        return float(self._P[P_RTOL])
+
+    # -- state ---------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Back to the nominal allocation (the allocator's part of the state only)."""
+        self._S[S_ACTIVE:S_NEV] = self._S0[S_ACTIVE:S_NEV]
+
+    def _vec(self, offset: int) -> np.ndarray:
+        return self._S[offset:offset + self.nu].copy()
+
+    @property
+    def mode_index(self) -> int:
+        return int(self._S[S_MODE])
 
     @property
     def mode(self) -> str:
         """``nominal``, ``gain_fault``, ``rotor_off`` or ``yaw_dropped``."""
         return MODES[self.mode_index]
 
-    def _update_mode(self, est: list[float] | None = None) -> None:
-        if self.failed:
-            self.mode_index = 3 if self.yaw_dropped else 2
-            return
-        if est is not None:  # set_gains' float list (no NaN): the same test on floats
-            thr = self.gain_fault_beta
-            act = self.active.tolist()
-            self.mode_index = int(any(a and 1.0 - v >= thr for v, a in zip(est, act, strict=True)))
-            return
-        beta = 1.0 - self.est_gain[self.active]
-        self.mode_index = int(bool(beta.size and beta.max() >= self.gain_fault_beta))
+    @property
+    def active(self) -> np.ndarray:
+        return self._S[S_ACTIVE:S_ACTIVE + self.nu] != 0.0
 
-    def set_gains(self, est_gain: np.ndarray) -> None:
-        """Use the estimated effectiveness ĝ (nu,) (failed rotors' values are ignored)."""
-        g = np.asarray(est_gain, dtype=float)
-        if g.shape != (self.nu,):
-            raise ConfigError(f"est_gain must have shape ({self.nu},), got {g.shape}")
-        self.est_gain = g.copy()
-        gl = g.tolist()
-        if not math.isnan(sum(gl)):  # no NaN (else numpy's semantics below): test in floats
-            mg, tol = self.min_gain, self.refresh_tol
-            act = self.active.tolist()
-            for v, u, a in zip(gl, self._ug_l, act, strict=True):
-                if a and abs((v if v >= mg else mg) - u) > tol:
-                    self._used_gain = np.maximum(g, mg)
-                    self._rebuild()
-                    break
-            self._update_mode(gl)
-            return
-        g_use = np.maximum(g, self.min_gain)
-        diff = np.abs(g_use - self._used_gain)
-        diff[~self.active] = 0.0
-        if diff.max() > self.refresh_tol:
-            self._used_gain = g_use
-            self._rebuild()
-        self._update_mode()
+    @property
+    def failed(self) -> list[int]:
+        """Removed rotors, in removal order."""
+        return [int(i) for i in self._S[S_FAILED:S_FAILED + int(self._S[S_NFAILED])]]
 
-    def fail(self, i: int, auto_drop_yaw: bool = True) -> bool:
-        """Remove rotor ``i`` (eq. 25). Returns True if yaw had to be dropped as a consequence."""
-        if not 0 <= i < self.nu:
-            raise ConfigError(f"rotor index must be in [0, {self.nu}), got {i}")
-        if not self.active[i]:
-            return False
-        self.active[i] = False
-        self.failed.append(int(i))
-        self._rebuild()
-        self._update_mode()
-        if auto_drop_yaw and not self.yaw_dropped and self.yaw_drop_needed():
-            self.drop_yaw(i)
-            return True
-        return False
+    @property
+    def yaw_dropped(self) -> bool:
+        return bool(self._S[S_YAWDROP])
 
-    def drop_yaw(self, axis_rotor: int | None = None) -> None:
-        """Give up yaw (eqs. 26–27); roll/pitch rows in the frame whose x lies on the failed arm."""
-        if axis_rotor is None:
-            axis_rotor = self.failed[0] if self.failed else None
-        self.frame_angle = float(self.azimuth[axis_rotor]) if axis_rotor is not None else 0.0
-        self.yaw_dropped = True
-        self._rebuild()
-        self._update_mode()
-
-    def yaw_drop_needed(self) -> bool:
-        """Would the 4-row allocation leave a rotor near zero or negative thrust at hover?"""
-        p = self.params
-        act = self.active
-        n = int(act.sum())
-        if n < 4:
-            return True
-        B = self.B4[:, act] * self._used_gain[act]
-        w = np.array([p.mass * p.gravity, 0.0, 0.0, 0.0])
-        u, *_ = np.linalg.lstsq(B, w, rcond=None)
-        if np.linalg.norm(B @ u - w) > 1e-6 * w[0]:
-            return True
-        if self.weighting == "paper":
-            u = np.linalg.pinv(self.B4[:, act]) @ w / self._used_gain[act]
-        return bool(u.min() < self.yaw_drop_fraction * w[0] / n)
-
-    # -- allocation ---------------------------------------------------------------------------
+    @property
+    def frame_angle(self) -> float:
+        """Angle of the failed-arm frame (eq. 27), rad; 0 unless yaw dropped."""
+        return float(self._S[S_FRAME_ANGLE])
 
     @property
     def frame_cos_sin(self) -> tuple[float, float]:
-        """(cos, sin) of the failed-arm frame angle (1, 0 unless yaw dropped)."""
-        return math.cos(self.frame_angle), math.sin(self.frame_angle)
+        return float(self._S[S_FC]), float(self._S[S_FS])
 
     def rotation(self) -> np.ndarray:
         """(2, 2) Rᵀ: body (τx, τy) → failed-arm frame components (identity unless yaw dropped)."""
         c, s = self.frame_cos_sin
         return np.array([[c, s], [-s, c]])
 
-    def _rows(self) -> np.ndarray:
-        """Allocation rows (k, nu): B4, or [Fz; Rᵀ(τx, τy)] (failed-arm frame) with yaw dropped."""
-        if not self.yaw_dropped:
-            return self.B4
-        return np.vstack([self.B4[:1], self.rotation() @ self.B4[1:3]])
+    @property
+    def est_gain(self) -> np.ndarray:
+        return self._vec(S_EST)
 
-    def _rebuild(self) -> None:
-        act = self.active
-        rows = self._rows()
-        g = self._used_gain[act]
-        Ba = rows[:, act]
-        if self.weighting == "scaled":
-            M = np.linalg.pinv(Ba * g)
-        else:
-            M = np.linalg.pinv(Ba) / g[:, None]
-        self._M = M
-        self._Mfull = np.zeros((self.nu, M.shape[1]))
-        self._Mfull[act] = M
-        # per-step helpers: the Fz column (trim allocation), gains as used (0 when removed)
-        self._trim_col = self._Mfull[:, 0].copy()
-        self._ug = np.where(act, self._used_gain, 0.0)
-        self._ug_l = self._used_gain.tolist()
-        # yaw as a secondary objective with yaw dropped: n (nu,) with rows·n = 0 and yaw·n = 1,
-        # the minimum-norm such direction (null-space projection of the yaw row)
-        self._nz = None
-        if self.yaw_dropped and self.yaw_secondary:
-            Bz = self.B4[3, act] * g
-            A = Ba * g  # achieved rows per unit command (both weightings)
-            v = Bz - np.linalg.pinv(A) @ (A @ Bz)
-            den = float(Bz @ v)
-            if den > 1e-9 * float(Bz @ Bz):
-                nz = np.zeros(self.nu)
-                nz[act] = v / den
-                self._nz = nz
-                self._Bz_full = np.where(act, self.B4[3] * self._used_gain, 0.0)
-        # removed rotors get ctrl_min: their row of _Mfull is zero and the clip applies it
-        self._lo = self.ctrl_min
-        self._lo_l = self._lo.tolist()
-        self._hi_l = self.ctrl_max.tolist()
-        # the paper's B (eq. 21): angular acceleration per unit command of the active rotors
-        JB = self.Jinv @ self.B4[1:]
-        if self.yaw_dropped:
-            JB = self.rotation() @ JB[:2]
-        self.B_att = JB[:, act] * g
-        self.cond_att = condition_number(self.B_att)
+    @property
+    def used_gain(self) -> np.ndarray:
+        """Gains the allocation uses (ĝ clipped to ``min_gain``; 0 for removed rotors)."""
+        return self._vec(S_UG)
 
-    def demand_rows(self, wrench4: np.ndarray) -> np.ndarray:
-        """The wrench [Fz, τx, τy, τz] in the allocation's rows and frame."""
-        w = np.asarray(wrench4, dtype=float)
-        if not self.yaw_dropped:
-            return w
-        return np.concatenate([w[:1], self.rotation() @ w[1:3]])
+    @property
+    def u_cmd(self) -> np.ndarray:
+        return self._vec(S_UCMD)
+
+    @property
+    def u(self) -> np.ndarray:
+        return self._vec(S_U)
+
+    @property
+    def equiv_gain(self) -> np.ndarray:
+        """Saturation-equivalent gains k̃ of the last allocation (eq. 23)."""
+        return self._vec(S_EQUIV)
+
+    @property
+    def xi_hat(self) -> float:
+        """ξ̂ of the last allocation (eq. 23)."""
+        return float(self._S[S_XI])
+
+    @property
+    def yaw_fraction(self) -> float:
+        """λ of the last secondary-yaw allocation."""
+        return float(self._S[S_YAWFRAC])
+
+    @property
+    def cond_att(self) -> float:
+        """cond(B) of eq. 24 for the current rows, rotors and gains."""
+        return float(self._S[S_COND])
+
+    # -- the law's operations --------------------------------------------------------------------
+    def set_gains(self, est_gain: np.ndarray) -> None:
+        """Use the estimated effectiveness ĝ (nu,) (failed rotors' values are ignored)."""
+        g = np.asarray(est_gain, dtype=float)
+        if g.shape != (self.nu,):
+            raise ConfigError(f"est_gain must have shape ({self.nu},), got {g.shape}")
+        self._aux[A_EST_GAIN:A_EST_GAIN + self.nu] = g
+        _set_gains(self._P, self._S, self._aux)
+
+    def fail(self, i: int) -> bool:
+        """Remove rotor ``i`` (eq. 25). Returns True if yaw had to be dropped as a consequence."""
+        if not 0 <= i < self.nu:
+            raise ConfigError(f"rotor index must be in [0, {self.nu}), got {i}")
+        return bool(_fail(self._P, self._S, int(i)))
+
+    def drop_yaw(self, axis_rotor: int | None = None) -> None:
+        """Give up yaw (eqs. 26–27); roll/pitch rows in the frame whose x lies on the arm of
+        ``axis_rotor`` (default: the first failed rotor)."""
+        if axis_rotor is None:
+            if not self.failed:
+                raise ConfigError("drop_yaw needs a rotor: none has failed")
+            axis_rotor = self.failed[0]
+        _drop_yaw(self._P, self._S, int(axis_rotor))
+
+    def yaw_drop_needed(self) -> bool:
+        """Would the 4-row allocation leave a rotor near zero or negative thrust at hover?"""
+        return bool(_yaw_drop_needed(self._P, self._S))
 
     def allocate(self, wrench4) -> np.ndarray:
-        """Rotor commands (nu,) N for the body wrench [Fz, τx, τy, τz].
-
-        With yaw dropped τz is ignored, or (``yaw_secondary``) realised only in the null space
-        of the kept rows and only as far as the limits allow (``yaw_fraction``).
-        """
-        if self.yaw_dropped:
-            Fz, tx, ty = float(wrench4[0]), float(wrench4[1]), float(wrench4[2])
-            c, s = self.frame_cos_sin
-            w = np.array([Fz, c * tx + s * ty, -s * tx + c * ty])
-        else:
-            w = np.asarray(wrench4, dtype=float)
-        u_cmd = self._Mfull @ w  # zero rows for removed rotors
-        if self._nz is not None and len(wrench4) > 3 and float(wrench4[3]) != 0.0:
-            u_cmd = self._add_secondary_yaw(u_cmd, float(wrench4[3]))
-        u = np.minimum(np.maximum(u_cmd, self._lo), self.ctrl_max)
-        self.u_cmd = u_cmd
-        self.u = u
-        ul, cl = u.tolist(), u_cmd.tolist()
-        if ul == cl:  # nothing saturated: k̃ = ĝ, ξ̂ = 0
-            self.equiv_gain = self._ug.copy()
-            self.xi_hat = 0.0
-            return u
-        # eq. 23: a rotor that cannot reach its command acts as k̃ = ĝ u_applied / u_cmd
-        ratio = [(a / c if abs(c) > 1e-9 else 1.0) if on else 0.0
-                 for a, c, on in zip(ul, cl, self.active.tolist(), strict=True)]
-        self.equiv_gain = self._used_gain * np.array(ratio)
-        dev = [abs(1.0 - r) for r, on in zip(ratio, self.active.tolist(), strict=True) if on]
-        xi = max(dev, default=0.0)
-        # np.max semantics: a NaN anywhere gives NaN; initial=0 (the deviations are ≥ 0 anyway)
-        self.xi_hat = math.nan if math.isnan(sum(dev)) else max(xi, 0.0)
-        return u
-
-    def _add_secondary_yaw(self, u0: np.ndarray, tz: float) -> np.ndarray:
-        """u0 + λ n (τz − τz(u0)), λ ∈ [0, 1] the largest keeping every active command in
-        its limits (u0's own excursions are left to the clip: λ never makes them worse)."""
-        nz = self._nz
-        uy = nz * (tz - float(self._Bz_full @ u0))
-        lam = 1.0
-        lo, hi = self._lo_l, self._hi_l
-        for y, u, lo_j, hi_j in zip(uy.tolist(), u0.tolist(), lo, hi, strict=True):
-            if y != 0.0:  # np.flatnonzero(uy): NaN counts as non-zero
-                room = hi_j - u if y > 0 else lo_j - u
-                lam = min(lam, max(0.0, room / y))
-        self.yaw_fraction = lam
-        return u0 + lam * uy
+        """Rotor commands (nu,) N for the body wrench [Fz, τx, τy, τz]."""
+        w = [float(v) for v in wrench4]
+        _allocate(self._P, self._S, w[0], w[1], w[2], w[3], self._out)
+        return self._out[O_CMD:O_CMD + self.nu].copy()
 
     def trim_allocation(self, Fz: float) -> np.ndarray:
-        """Commands (nu,) for the wrench [Fz, 0, 0, 0] (weight only), clipped to the limits.
-
-        Does not change the allocator's state (``u``, ``xi_hat``, ...)."""
-        # = _Mfull @ demand_rows([Fz, 0, 0, 0]): the zero entries add exact zeros
-        u = self._trim_col * float(Fz)
-        return np.minimum(np.maximum(u, self._lo), self.ctrl_max)
+        """Commands (nu,) for the wrench [Fz, 0, 0, 0] (weight only), clipped to the limits;
+        the state is not changed."""
+        return np.array([_trim_command(self._P, self._S, j, float(Fz)) for j in range(self.nu)])
 
     def trim_margin(self, Fz: float) -> float:
-        """Smallest distance of the trim allocation ([Fz, 0, 0, 0]) to the command limits.
-
-        In units of the mean trim thrust per active rotor: 0 means a rotor is already at a limit
-        when only the weight is carried. Does not change the allocator's state.
-        """
-        act = self.active
-        u = self._M @ self.demand_rows(np.array([Fz, 0.0, 0.0, 0.0]))
-        mean = Fz / max(int(act.sum()), 1)
-        if mean <= 0:
-            return 0.0
-        lo = (u - self.ctrl_min[act]) / mean
-        hi = (self.ctrl_max[act] - u) / mean
-        return float(min(lo.min(), hi.min()))
+        """Smallest distance of the trim allocation to the command limits, in units of the mean
+        trim thrust per active rotor; the state is not changed."""
+        return float(_trim_margin(self._P, self._S, float(Fz)))
 
     def stability_ok(self, h_alpha_norm: float, demand_norm: float) -> tuple[bool, float, float]:
         """Seed 001 eq. 24 for the last allocation: ``(ok, ‖Hα‖, cond(B) ξ̂ ‖demand‖)``."""
-        return stability_criterion(self.B_att, self.xi_hat, h_alpha_norm, demand_norm,
+        return stability_criterion(None, self.xi_hat, h_alpha_norm, demand_norm,
                                    cond=self.cond_att)
-
-    def achieved(self, u: np.ndarray, gains: np.ndarray | None = None) -> np.ndarray:
-        """Body wrench [Fz, τx, τy, τz] that commands ``u`` produce with ``gains`` (default ĝ)."""
-        g = self.est_gain if gains is None else np.asarray(gains, dtype=float)
-        return self.B4 @ (g * np.asarray(u, dtype=float))

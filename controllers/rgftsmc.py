@@ -31,6 +31,27 @@ Fault model (eq. 1): ``U_j = u_j (1 − ρ_j) + α_j f_j`` on the four channels 
 * Drag: f terms use ``ctx.params.drag_linear`` (+ ``drag_quadratic`` |v| v) per world axis
   for K1..K3 (exact for a level body; the physics applies it in body axes) and
   ``drag_angular`` as the paper's K4 l, K5 l, K6 (torque per unit rate, N·m·s/rad).
+
+The law is written once, in :func:`step` (a :class:`~uav_mj.control.KernelController`): the
+Python and the compiled callback both run it. :func:`reaching_time` is an analysis function
+(the closed-form reaching times of eq. 11 with each switching function), not part of the law.
+
+``P`` (float64, ``P_N``)::
+
+    0 .. CASCADE_N-1     cascade block of controllers.smc (constants, 6 channel blocks)
+    G_KNOW               knowledge: 0 none, 1 oracle, 2 bounds, 3 estimated
+    G_CHF                1.0 on a wrench airframe (channel faults: ρ, f act per channel)
+    G_RHO_MAX            gains.rho_max
+    G_NU                 actuator count nu (≤ NU_MAX)
+    G_F0 .. +3           bounds.F (zeros for knowledge "none")
+    G_D0 .. +3           bounds.D (zeros for knowledge "none")
+    G_KL, G_KQ, G_KW     drag_linear, drag_quadratic, drag_angular (3 each)
+    G_B4 .. +4·NU_MAX    B4, row-major with row stride NU_MAX (first nu columns used)
+
+``S`` (float64, ``S_N`` = 12): the four desired-attitude filters of :mod:`controllers.smc`.
+``out``: ``O_CMD..O_CMD+3`` the clipped wrench, ``O_RPY`` desired_rpy, ``O_TEL..O_TEL+9``
+telemetry ``s_x … s_yaw, rho_z, rho_roll, rho_pitch, rho_yaw``. The fault truth (oracle) and
+the diagnosis (estimated) are read from ``aux`` (:mod:`uav_mj.control.layout`).
 """
 
 from __future__ import annotations
@@ -40,19 +61,58 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from numba import njit
 
 from controllers.smc import (
+    CASCADE_N,
+    CASCADE_S_N,
+    K_A1,
+    K_A2,
+    K_A3,
+    K_CPHI,
+    K_CPSI,
+    K_CTH,
+    K_CX,
+    K_CY,
+    K_CZ,
+    K_G,
+    K_IXX,
+    K_IYY,
+    K_IZZ,
+    K_MASS,
     CascadeBase,
     SlidingChannel,
+    attitude_command,
+    attitude_reference,
+    channel_law,
     check_positive,
-    switching_function,
+    clip_wrench,
+    put,
+    pymax,
+    pymin,
+    sensed_state,
+    switching_code,
     triple,
+    unpack_surfaces,
     wrap,
+    write_surfaces,
 )
 from uav_mj.config import rng
 from uav_mj.control.controller import ControllerContext
+from uav_mj.control.layout import (
+    A_DIAG,
+    A_EST_GAIN,
+    A_OR_BIAS,
+    A_OR_DIST,
+    A_OR_GAIN,
+    NU_MAX,
+    O_TEL,
+    R_ACC,
+    R_POS,
+    R_VEL,
+    R_YAW,
+)
 from uav_mj.errors import ConfigError
-from uav_mj.types import Diagnosis, Measurement, ReferenceSample
 
 Gain = float | tuple[float, float, float]
 
@@ -183,25 +243,21 @@ class RGFTSMC(CascadeBase):
       ``ρ̂_j = 1 − diag.est_gain_j``. Rotor airframe: ρ = 0 (allocation handles ρ̂).
     * ``"none"``: ``ρ = 0``, ``F = D = 0``.
 
-    ρ is clipped to ``[0, rho_max]`` before the 1/(1 − ρ) division.
+    ρ is clipped to ``[0, rho_max]`` before the 1/(1 − ρ) division (:func:`_faults`). After a
+    flight ``channels[i].s`` holds the last surface values.
     """
 
     name = "rgftsmc"
     output = "wrench"
-    #: compiled twin for the fast flight path (uav_mj/fastpath.py), tested equal to compute
-    kernel = "controllers.compiled.rgftsmc"
+    kernel = __name__  # this module's pack/step/unpack are the law
     Gains = RGFTSMCGains
+    telemetry_names = ("s_x", "s_y", "s_z", "s_roll", "s_pitch", "s_yaw",
+                       "rho_z", "rho_roll", "rho_pitch", "rho_yaw")
 
     def __init__(self, ctx: ControllerContext, gains: RGFTSMCGains | None = None):
         g = RGFTSMCGains() if gains is None else gains
-        self.ctx = ctx
-        self.gains = g
-        self._init_cascade(
-            ctx.params, ctx.dt, g.max_tilt, g.attitude_derivative, g.deriv_tau,
-            ("s_x", "s_y", "s_z", "s_roll", "s_pitch", "s_yaw",
-             "rho_z", "rho_roll", "rho_pitch", "rho_yaw"),
-        )
-        if ctx.knowledge not in ("none", "oracle", "bounds", "estimated"):
+        self._init_cascade(ctx, g, ctx.dt, g.max_tilt, g.attitude_derivative, g.deriv_tau)
+        if ctx.knowledge not in KNOWLEDGE_CODES:
             raise ConfigError(
                 f"unknown knowledge {ctx.knowledge!r}; expected none, oracle, bounds or "
                 "estimated",
@@ -214,7 +270,7 @@ class RGFTSMC(CascadeBase):
         sw_pos = g.switching_pos or g.switching
         widths = {"theta": g.tau, "sat": g.Delta, "sgn": 1.0}
         for key, sw in (("switching", g.switching), ("switching_pos", sw_pos)):
-            switching_function(sw, widths.get(sw, 1.0), key=key)
+            switching_code(sw, widths.get(sw, 1.0), key=key)
         self.channels = self._group(g, "pos", sw_pos, widths[sw_pos]) + self._group(
             g, "att", g.switching, widths[g.switching]
         )
@@ -241,6 +297,7 @@ class RGFTSMC(CascadeBase):
         for name, v in (("bounds.F", self.F0), ("bounds.D", self.D0)):
             if min(v) < 0.0:
                 raise ConfigError(f"must be ≥ 0, got {v!r}", key=name)
+        self._bind()  # pack now: what the kernel cannot run is refused at construction
 
     @staticmethod
     def _group(g: RGFTSMCGains, grp: str, sw: str, width: float) -> tuple[SlidingChannel, ...]:
@@ -256,72 +313,158 @@ class RGFTSMC(CascadeBase):
             for i in range(3)
         )
 
-    def reset(self) -> None:
-        self._reset_cascade()
-        for c in self.channels:
-            c.s = 0.0
 
-    def _faults(self, t: float, diag: Diagnosis | None):
-        """``(ρ (4), F (4), D (4), f1, d1)`` per the knowledge mode (class docstring)."""
-        kn = self.ctx.knowledge
-        rmax = self.gains.rho_max
-        if kn == "oracle":
-            gain, bias, dist = self.ctx.oracle(t)  # type: ignore[misc]
-            fb = (self._B4 @ np.asarray(bias, dtype=float)).tolist()
-            d = np.asarray(dist, dtype=float).tolist()
-            D = tuple(max(abs(d[j]), self.D0[j]) for j in range(4))
-            if self.channel_faults:
-                rho = tuple(min(max(1.0 - float(v), 0.0), rmax) for v in gain)
-                F = tuple(max(abs(fb[j]), self.F0[j]) for j in range(4))
-                return rho, F, D, fb[0], d[0]
-            # Rotor airframe: the simulation's fault-aware allocator solves B diag(1 − ρ) u =
-            # w − B·bias with the true gains and biases, so the wrench this law returns is
-            # delivered as is; compensating f1 here too would remove the thrust bias twice
-            # (measured on S000-quad: a 0.17 m steady z error). The bounds stay as robustness.
-            return (0.0,) * 4, self.F0, D, 0.0, d[0]
-        if kn == "estimated" and diag is not None and self.channel_faults:
-            rho = tuple(min(max(1.0 - float(v), 0.0), rmax) for v in diag.est_gain.tolist())
-            return rho, self.F0, self.D0, 0.0, 0.0
-        return (0.0,) * 4, self.F0, self.D0, 0.0, 0.0
+KNOWLEDGE_CODES = {"none": 0.0, "oracle": 1.0, "bounds": 2.0, "estimated": 3.0}
+KN_ORACLE = 1.0
+KN_ESTIMATED = 3.0
 
-    def compute(
-        self, t: float, meas: Measurement, ref: ReferenceSample, diag: Diagnosis | None = None
-    ) -> np.ndarray:
-        """One control step (seed 000 eqs. 12, 27–28, 34–39)."""
-        x, y, z, vx, vy, vz, phi, th, psi, dphi, dth, dpsi, _, _, _ = self.state(meas)
-        xd, yd, zd = ref.pos_w.tolist()
-        vxd, vyd, vzd = ref.vel_w.tolist()
-        axd, ayd, azd = ref.acc_w.tolist()
-        cx, cy, cz, cphi, cth, cpsi = self.channels
-        rho, F, D, f1, d1 = self._faults(t, diag)
-        m, kl, kq = self.mass, self.kl, self.kq
-        # position, eqs. 32/36: f = −K/m v (− g + d1 on z); oracle: d1 and f1 exact (eq. 36),
-        # bounds: robust (D1 + F1/m) w(s_z)
-        fx = -(kl[0] + kq[0] * abs(vx)) * vx / m
-        fy = -(kl[1] + kq[1] * abs(vy)) * vy / m
-        fz = -(kl[2] + kq[2] * abs(vz)) * vz / m - self.g + d1
-        ax = cx.law(x - xd, vx - vxd, axd, fx, 1.0)
-        ay = cy.law(y - yd, vy - vyd, ayd, fy, 1.0)
-        Dz = D[0] + F[0] / m if self.ctx.knowledge != "oracle" else 0.0
-        az = cz.law(z - zd, vz - vzd, azd, fz, 1.0, Dz)
-        psi_d = float(ref.yaw)
-        T, phi_d, th_d, _, _, _ = self.attitude_command(ax, ay, az, psi_d)
-        u1 = (T - f1) / (1.0 - rho[0])  # eqs. 36–37: divide by (1 − ρ1), remove the bias f1
-        dphi_d, dth_d, dpsi_d, ddphi_d, ddth_d, ddpsi_d = self.attitude_reference(phi_d, th_d, ref)
-        # attitude, eqs. 12, 27, 28
-        kw = self.kw
-        Ixx, Iyy, Izz = self.Ixx, self.Iyy, self.Izz
-        f_phi = self.a1 * dth * dpsi - kw[0] / Ixx * dphi
-        f_th = self.a2 * dphi * dpsi - kw[1] / Iyy * dth
-        f_psi = self.a3 * dphi * dth - kw[2] / Izz * dpsi
-        tx = cphi.law(phi - phi_d, dphi - dphi_d, ddphi_d, f_phi, 1.0 / Ixx, D[1], rho[1], F[1])
-        ty = cth.law(th - th_d, dth - dth_d, ddth_d, f_th, 1.0 / Iyy, D[2], rho[2], F[2])
-        tz = cpsi.law(wrap(psi - psi_d), dpsi - dpsi_d, ddpsi_d, f_psi, 1.0 / Izz, D[3], rho[3],
-                      F[3])
-        tel = self.telemetry
-        tel[0], tel[1], tel[2] = cx.s, cy.s, cz.s
-        tel[3], tel[4], tel[5] = cphi.s, cth.s, cpsi.s
-        tel[6], tel[7], tel[8], tel[9] = rho
-        rpy = self.desired_rpy
-        rpy[0], rpy[1], rpy[2] = phi_d, th_d, psi_d
-        return self.clip_wrench(u1, tx, ty, tz)
+G_KNOW = CASCADE_N
+G_CHF = G_KNOW + 1
+G_RHO_MAX = G_KNOW + 2
+G_NU = G_KNOW + 3
+G_F0 = G_KNOW + 4
+G_D0 = G_F0 + 4
+G_KL = G_D0 + 4
+G_KQ = G_KL + 3
+G_KW = G_KQ + 3
+G_B4 = G_KW + 3
+P_N = G_B4 + 4 * NU_MAX
+S_N = CASCADE_S_N
+
+
+def pack(ctrl: RGFTSMC) -> tuple[np.ndarray, np.ndarray]:
+    """``(P, S0)`` from a constructed RGFTSMC (module docstring); ``S0``: filters not started.
+    Raises :class:`ConfigError` on anything the kernel cannot run (a non-finite bound, …)."""
+    P = np.zeros(P_N)
+    ctrl.pack_cascade(P)
+    put(P, G_KNOW, KNOWLEDGE_CODES[ctrl.ctx.knowledge], "knowledge")
+    B4 = np.asarray(ctrl._B4, dtype=float)
+    nu = B4.shape[1] if B4.ndim == 2 else 0
+    if B4.shape != (4, nu) or not 1 <= nu <= NU_MAX:
+        raise ConfigError(f"B4 must be (4, nu) with nu ≤ {NU_MAX}, got {B4.shape}", key="B4")
+    if ctrl.channel_faults and nu != 4:
+        # _faults indexes ρ per channel from the nu actuators: one actuator per channel
+        raise ConfigError(f"a wrench airframe needs nu = 4, got {nu}", key="B4")
+    put(P, G_CHF, 1.0 if ctrl.channel_faults else 0.0, "channel_faults")
+    rho_max = ctrl.gains.rho_max
+    if not 0.0 <= rho_max < 1.0:
+        raise ConfigError(f"must lie in [0, 1), got {rho_max!r}", key="rho_max")
+    put(P, G_RHO_MAX, rho_max, "rho_max")
+    put(P, G_NU, nu, "nu")
+    for name, o, vals, n in (("bounds.F", G_F0, ctrl.F0, 4), ("bounds.D", G_D0, ctrl.D0, 4),
+                             ("drag_linear", G_KL, ctrl.kl, 3),
+                             ("drag_quadratic", G_KQ, ctrl.kq, 3),
+                             ("drag_angular", G_KW, ctrl.kw, 3)):
+        if len(vals) != n:
+            raise ConfigError(f"expected {n} values, got {vals!r}", key=name)
+        for j in range(n):
+            put(P, o + j, vals[j], name)
+    for j in range(4):
+        for i in range(nu):
+            put(P, G_B4 + j * NU_MAX + i, B4[j, i], "B4")
+    return P, np.zeros(S_N)
+
+
+def unpack(ctrl: RGFTSMC, S: np.ndarray, out: np.ndarray) -> None:
+    """The last step's surfaces, desired attitude and telemetry into the object."""
+    unpack_surfaces(ctrl, out)
+
+
+@njit(cache=True)
+def _rho(gain: float, rmax: float) -> float:
+    """ρ = 1 − gain clipped to [0, rho_max] (Python's min/max semantics, :func:`pymin`)."""
+    return pymin(pymax(1.0 - gain, 0.0), rmax)
+
+
+@njit(cache=True)
+def _faults(P: np.ndarray, aux: np.ndarray) -> tuple[
+    float, float, float, float, float, float, float, float, float, float, float, float, float,
+    float,
+]:
+    """``(ρ0..ρ3, F0..F3, D0..D3, f1, d1)`` per the knowledge mode (class docstring).
+
+    ``f = B4 @ bias`` is summed left to right. The Python law this replaced let numpy hand it
+    to BLAS (its own order, fused multiply-adds); on a diagonal B4 (the only case where f is
+    used: the wrench airframe) every off-diagonal product is an exact zero, so the two agree bit
+    for bit; a B4 with round-off off-diagonals would differ in the last bit of f.
+    """
+    kn = P[G_KNOW]
+    rmax = P[G_RHO_MAX]
+    if kn == KN_ORACLE:
+        d0 = aux[A_OR_DIST]
+        D0 = pymax(abs(d0), P[G_D0])
+        D1 = pymax(abs(aux[A_OR_DIST + 1]), P[G_D0 + 1])
+        D2 = pymax(abs(aux[A_OR_DIST + 2]), P[G_D0 + 2])
+        D3 = pymax(abs(aux[A_OR_DIST + 3]), P[G_D0 + 3])
+        if P[G_CHF] != 0.0:
+            nu = int(P[G_NU])
+            f0 = 0.0
+            f1 = 0.0
+            f2 = 0.0
+            f3 = 0.0
+            for i in range(nu):
+                b = aux[A_OR_BIAS + i]
+                f0 += P[G_B4 + i] * b
+                f1 += P[G_B4 + NU_MAX + i] * b
+                f2 += P[G_B4 + 2 * NU_MAX + i] * b
+                f3 += P[G_B4 + 3 * NU_MAX + i] * b
+            return (_rho(aux[A_OR_GAIN], rmax), _rho(aux[A_OR_GAIN + 1], rmax),
+                    _rho(aux[A_OR_GAIN + 2], rmax), _rho(aux[A_OR_GAIN + 3], rmax),
+                    pymax(abs(f0), P[G_F0]), pymax(abs(f1), P[G_F0 + 1]),
+                    pymax(abs(f2), P[G_F0 + 2]), pymax(abs(f3), P[G_F0 + 3]),
+                    D0, D1, D2, D3, f0, d0)
+        # Rotor airframe: the simulation's fault-aware allocator solves B diag(1 − ρ) u =
+        # w − B·bias with the true gains and biases, so the wrench this law returns is
+        # delivered as is; compensating f1 here too would remove the thrust bias twice
+        # (measured on S000-quad: a 0.17 m steady z error). The bounds stay as robustness.
+        return (0.0, 0.0, 0.0, 0.0, P[G_F0], P[G_F0 + 1], P[G_F0 + 2], P[G_F0 + 3],
+                D0, D1, D2, D3, 0.0, d0)
+    if kn == KN_ESTIMATED and aux[A_DIAG] != 0.0 and P[G_CHF] != 0.0:
+        return (_rho(aux[A_EST_GAIN], rmax), _rho(aux[A_EST_GAIN + 1], rmax),
+                _rho(aux[A_EST_GAIN + 2], rmax), _rho(aux[A_EST_GAIN + 3], rmax),
+                P[G_F0], P[G_F0 + 1], P[G_F0 + 2], P[G_F0 + 3],
+                P[G_D0], P[G_D0 + 1], P[G_D0 + 2], P[G_D0 + 3], 0.0, 0.0)
+    return (0.0, 0.0, 0.0, 0.0, P[G_F0], P[G_F0 + 1], P[G_F0 + 2], P[G_F0 + 3],
+            P[G_D0], P[G_D0 + 1], P[G_D0 + 2], P[G_D0 + 3], 0.0, 0.0)
+
+
+@njit(cache=True)
+def step(P: np.ndarray, S: np.ndarray, meas: np.ndarray, ref: np.ndarray, aux: np.ndarray,
+         out: np.ndarray) -> None:
+    """One control step (seed 000 eqs. 12, 27–28, 34–39); ``S`` updated in place."""
+    x, y, z, vx, vy, vz, phi, th, psi, dphi, dth, dpsi, _, _, _ = sensed_state(meas)
+    xd, yd, zd = ref[R_POS], ref[R_POS + 1], ref[R_POS + 2]
+    vxd, vyd, vzd = ref[R_VEL], ref[R_VEL + 1], ref[R_VEL + 2]
+    axd, ayd, azd = ref[R_ACC], ref[R_ACC + 1], ref[R_ACC + 2]
+    rho0, rho1, rho2, rho3, F0, F1, F2, F3, D0, D1, D2, D3, f1, d1 = _faults(P, aux)
+    m = P[K_MASS]
+    # position, eqs. 32/36: f = −K/m v (− g + d1 on z); oracle: d1 and f1 exact (eq. 36),
+    # bounds: robust (D1 + F1/m) w(s_z)
+    fx = -(P[G_KL] + P[G_KQ] * abs(vx)) * vx / m
+    fy = -(P[G_KL + 1] + P[G_KQ + 1] * abs(vy)) * vy / m
+    fz = -(P[G_KL + 2] + P[G_KQ + 2] * abs(vz)) * vz / m - P[K_G] + d1
+    ax, sx = channel_law(P, K_CX, x - xd, vx - vxd, axd, fx, 1.0, 0.0, 0.0, 0.0)
+    ay, sy = channel_law(P, K_CY, y - yd, vy - vyd, ayd, fy, 1.0, 0.0, 0.0, 0.0)
+    Dz = D0 + F0 / m if P[G_KNOW] != KN_ORACLE else 0.0
+    az, sz = channel_law(P, K_CZ, z - zd, vz - vzd, azd, fz, 1.0, Dz, 0.0, 0.0)
+    psi_d = ref[R_YAW]
+    T, phi_d, th_d, _, _, _ = attitude_command(P, ax, ay, az, psi_d)
+    u1 = (T - f1) / (1.0 - rho0)  # eqs. 36–37: divide by (1 − ρ1), remove the bias f1
+    dphi_d, dth_d, dpsi_d, ddphi_d, ddth_d, ddpsi_d = attitude_reference(P, S, phi_d, th_d, ref)
+    # attitude, eqs. 12, 27, 28
+    Ixx, Iyy, Izz = P[K_IXX], P[K_IYY], P[K_IZZ]
+    f_phi = P[K_A1] * dth * dpsi - P[G_KW] / Ixx * dphi
+    f_th = P[K_A2] * dphi * dpsi - P[G_KW + 1] / Iyy * dth
+    f_psi = P[K_A3] * dphi * dth - P[G_KW + 2] / Izz * dpsi
+    tx, sphi = channel_law(P, K_CPHI, phi - phi_d, dphi - dphi_d, ddphi_d, f_phi, 1.0 / Ixx, D1,
+                           rho1, F1)
+    ty, sth = channel_law(P, K_CTH, th - th_d, dth - dth_d, ddth_d, f_th, 1.0 / Iyy, D2, rho2,
+                          F2)
+    tz, spsi = channel_law(P, K_CPSI, wrap(psi - psi_d), dpsi - dpsi_d, ddpsi_d, f_psi,
+                           1.0 / Izz, D3, rho3, F3)
+    write_surfaces(out, sx, sy, sz, sphi, sth, spsi, phi_d, th_d, psi_d)
+    out[O_TEL + 6] = rho0
+    out[O_TEL + 7] = rho1
+    out[O_TEL + 8] = rho2
+    out[O_TEL + 9] = rho3
+    clip_wrench(P, u1, tx, ty, tz, out)

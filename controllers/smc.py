@@ -1,51 +1,100 @@
 """Sliding-mode building blocks, written once and shared by every SMC in this package.
 
 One *channel* is a second-order system ``ẍ = f + b u + Δ`` (seed 002 eq. 12, seed 000 eq. 5)
-with tracking error ``e = x − x_d``. Everything here works on one channel with plain Python
-floats and :mod:`math` (a numpy call on a 3-vector costs about a microsecond; these run six times
-per control step at 1 kHz):
+with tracking error ``e = x − x_d``. The law is compiled (``@njit``): the four controllers
+(:mod:`controllers.ftsmc`, :mod:`controllers.rgftsmc`, :mod:`controllers.nftsmc`,
+:mod:`controllers.rbf_smc`) are :class:`~uav_mj.control.KernelController` classes whose ``step``
+calls the functions below, on both the Python and the compiled callback. ``NUMBA_DISABLE_JIT=1``
+runs them as plain Python, for a debugger.
 
 * switching functions: :func:`sgn`, :func:`sat` (seed 002 eq. 29, seed 000 eq. 29),
-  :func:`theta` (seed 000 eq. 30, odd version), selected by name with
-  :func:`switching_function`;
+  :func:`theta` (seed 000 eq. 30, odd version), and :func:`switch`, the one the laws call,
+  selected by the code that :func:`switching_code` makes from a name;
 * :func:`signed_pow`, the ``e^{q/p}`` of the papers for odd ``p, q``;
 * :func:`nonsingular_power`, seed 002's non-singular switch ``h(e)`` (eqs. 26–27) and its slope;
-* :class:`SlidingChannel`: the fast terminal surface ``s = ė + α e + β h(e)`` (seed 002 eq. 13 /
-  26; seed 000 eq. 8 with δ, σ, n/m) and the "equivalent + reaching" law
+* :func:`channel_law` (with :func:`channel_surface`, :func:`channel_reaching`): the fast
+  terminal surface ``s = ė + α e + β h(e)`` (seed 002 eq. 13 / 26; seed 000 eq. 8 with δ, σ,
+  n/m) and the "equivalent + reaching" law
   ``u = 1/(1 − ρ) · [(ẍ_d − f − (α + β h'(e)) ė − k s − (η + D + k_pow |s|^r) w(s)) / b − F w(s)]``
   with ``w`` the switching function. It is FTSMC's eq. 19 (η = 0, ρ = F = 0), RGFTSMC's eq. 12
-  (k_pow = 0) and, with β = 0, the linear surface of RBF-SMC;
-* :class:`NonsingularTerminalChannel`: the same law on the NFTSM surface
-  ``s = e + |e|^{γ1} sgn(e)/α + |ė|^{γ2} sgn(ė)/β`` (NFTSMC);
-* finite-time bounds: :func:`ftsmc_reaching_time` (seed 002 eq. 25),
-  :func:`gftsm_settling_time` (seed 000 Lemma 1, eq. 14), :func:`exponential_reaching_time`;
-* the cascade pieces every controller here shares (:class:`CascadeBase`): sensed state with
-  Euler rates, the position-to-attitude conversion (seed 002 eq. 28 = corrected seed 000
-  eqs. 37–39), the desired-attitude derivatives, the output limits.
+  (k_pow = 0) and, with β = 0, the linear surface of RBF-SMC; its constants are one
+  :class:`SlidingChannel` block of ``P``;
+* :func:`nt_law` (with :func:`nt_surface`): the same law on the NFTSM surface
+  ``s = e + |e|^{γ1} sgn(e)/α + |ė|^{γ2} sgn(ė)/β`` (NFTSMC), constants in a
+  :class:`NonsingularTerminalChannel` block;
+* finite-time bounds (analysis, plain Python; not part of any flying law):
+  :func:`ftsmc_reaching_time` (seed 002 eq. 25), :func:`gftsm_settling_time` (seed 000 Lemma 1,
+  eq. 14), :func:`exponential_reaching_time`;
+* the cascade pieces every controller here shares (:class:`CascadeBase` and the ``@njit``
+  :func:`sensed_state`, :func:`thrust_and_attitude`, :func:`attitude_reference`,
+  :func:`clip_wrench`): sensed state with Euler rates, the position-to-attitude conversion
+  (seed 002 eq. 28 = corrected seed 000 eqs. 37–39), the desired-attitude derivatives, the
+  output limits.
 
 Sign convention: every channel uses ``e = x − x_d`` (seed 002; seed 000's attitude). Seed 000's
 position error ``E = P_r − P`` is ``−e``; its surface (eq. 34, odd powers) is then ``S = −s`` and
 its closed loop ``Ṡ = −kS − η sgn S`` is the same as ``ṡ = −ks − η sgn s``: one law serves both.
+
+Parameter block shared by the cascade kernels (``P[0:CASCADE_N]``, float64, written by
+:meth:`CascadeBase.pack_cascade`)::
+
+    K_MASS      0   m, kg                     K_TAN_TILT 8   tan(max_tilt)
+    K_G         1   g, m/s²                   K_AZ_MIN   9   0.1 g
+    K_IXX..IZZ  2-4 diag(I), kg·m²            K_FZ_MAX  10   Fz clip
+    K_A1..A3    5-7 (Iyy−Izz)/Ixx, …          K_TAU_LO  11-13, K_TAU_HI 14-16  torque clips
+    K_DERIV    17   attitude_derivative: 0 "zero", 1 "rate", 2 "filtered"
+    K_FD       18-25  (a, b) of the filters φ̇_d, θ̇_d, φ̈_d, θ̈_d (:func:`fd_update`)
+    K_CH       26   six channel blocks x, y, z, φ, θ, ψ of CH_N floats each
+
+Channel block (``CH_N`` = 12, offset ``K_CH + i·CH_N``): alpha, beta, power, eps, k, eta, k_pow,
+r, k3, k4 (the :class:`SlidingChannel` attributes of the same names), the switching code
+``CH_SW`` (0 sgn, 1 sat, 2 theta) and its width ``CH_W`` (1/δ for sat, τ for theta, 0 for sgn).
+
+State block (``S[0:CASCADE_S_N]``): the four filters φ̇_d, θ̇_d, φ̈_d, θ̈_d, each
+``(prev, y, started)``; ``started`` is 0.0 or 1.0; all zeros after ``reset()``.
+
+NFTSM channel block (``NT_N`` = 16, :class:`NonsingularTerminalChannel`, for :func:`nt_surface`
+/ :func:`nt_law`): the channel block above at the same offsets (so :func:`channel_reaching`
+reads k, eta, k_pow, r and the switching function unchanged; alpha, beta, power, eps, k3, k4 are
+the record's attributes, the last four unused by the NFTSM surface) followed by ``NT_GAMMA1``,
+``NT_GAMMA2``, ``NT_INV_ALPHA``, ``NT_INV_BETA``. An NFTSM cascade (``P[0:NT_CASCADE_N]``) has
+the constants ``P[0:K_CH]`` above and its six channel blocks at ``K_CH + i·NT_N``
+(``K_NT_X`` … ``K_NT_PSI``).
+
+Every value packed goes through :func:`put`, which refuses a non-finite one
+(:class:`~uav_mj.errors.ConfigError`): the kernel would run on it without complaint.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import ClassVar
 
 import numpy as np
+from numba import njit
 
+from uav_mj.control.kernel import KernelController
+from uav_mj.control.layout import (
+    M_EULER,
+    M_OMEGA,
+    M_POS,
+    M_VEL,
+    O_CMD,
+    O_RPY,
+    O_TEL,
+    R_YAW_ACC,
+    R_YAW_RATE,
+)
 from uav_mj.errors import ConfigError
-from uav_mj.params import NominalParams
-from uav_mj.types import Measurement, ReferenceSample
 
 __all__ = [
     "SWITCHING_FUNCTIONS",
     "CascadeBase",
-    "FilteredDerivative",
     "NonsingularTerminalChannel",
     "SlidingChannel",
+    "channel_law",
+    "channel_reaching",
+    "channel_surface",
     "check_positive",
     "check_range",
     "exponential_reaching_time",
@@ -53,37 +102,124 @@ __all__ = [
     "gftsm_settling_time",
     "nonsingular_gains",
     "nonsingular_power",
+    "nt_law",
+    "nt_surface",
     "sat",
     "sgn",
     "signed_pow",
-    "switching_function",
+    "switch",
+    "switching_code",
     "theta",
     "thrust_and_attitude",
     "triple",
     "wrap",
 ]
 
-#: Names accepted by :func:`switching_function`.
+#: Names accepted by :func:`switching_code`.
 SWITCHING_FUNCTIONS = ("sgn", "sat", "theta")
+
+# --- switching codes (CH_SW)
+SW_SGN = 0.0
+SW_SAT = 1.0
+SW_THETA = 2.0
+
+# --- attitude_derivative codes (K_DERIV)
+DERIV_CODES = {"zero": 0.0, "rate": 1.0, "filtered": 2.0}
+DERIV_RATE = 1.0
+DERIV_FILTERED = 2.0
+
+# --- channel block
+CH_ALPHA = 0
+CH_BETA = 1
+CH_POWER = 2
+CH_EPS = 3
+CH_K = 4
+CH_ETA = 5
+CH_KPOW = 6
+CH_R = 7
+CH_K3 = 8
+CH_K4 = 9
+CH_SW = 10
+CH_W = 11
+CH_N = 12
+
+# --- cascade parameter block
+K_MASS = 0
+K_G = 1
+K_IXX = 2
+K_IYY = 3
+K_IZZ = 4
+K_A1 = 5
+K_A2 = 6
+K_A3 = 7
+K_TAN_TILT = 8
+K_AZ_MIN = 9
+K_FZ_MAX = 10
+K_TAU_LO = 11
+K_TAU_HI = 14
+K_DERIV = 17
+K_FD = 18
+K_CH = 26
+#: channel block offsets, order x, y, z, φ, θ, ψ
+K_CX = K_CH
+K_CY = K_CH + CH_N
+K_CZ = K_CH + 2 * CH_N
+K_CPHI = K_CH + 3 * CH_N
+K_CTH = K_CH + 4 * CH_N
+K_CPSI = K_CH + 5 * CH_N
+CASCADE_N = K_CH + 6 * CH_N
+
+# --- NFTSM channel block: the channel block (same offsets) + the NFTSM surface constants
+NT_GAMMA1 = CH_N
+NT_GAMMA2 = CH_N + 1
+NT_INV_ALPHA = CH_N + 2
+NT_INV_BETA = CH_N + 3
+NT_N = CH_N + 4
+#: NFTSM cascade: constants P[0:K_CH], then six NFTSM channel blocks x, y, z, φ, θ, ψ
+K_NT_X = K_CH
+K_NT_Y = K_CH + NT_N
+K_NT_Z = K_CH + 2 * NT_N
+K_NT_PHI = K_CH + 3 * NT_N
+K_NT_TH = K_CH + 4 * NT_N
+K_NT_PSI = K_CH + 5 * NT_N
+NT_CASCADE_N = K_CH + 6 * NT_N
+
+# --- filter state block
+FD_PREV = 0
+FD_Y = 1
+FD_STARTED = 2
+FD_N = 3
+S_DPHI = 0
+S_DTHETA = FD_N
+S_DDPHI = 2 * FD_N
+S_DDTHETA = 3 * FD_N
+CASCADE_S_N = 4 * FD_N
+
+_CH_NAMES = ("alpha", "beta", "power", "eps", "k", "eta", "k_pow", "r", "k3", "k4")
+_AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
 # --------------------------------------------------------------------------- switching functions
 
 
+@njit(cache=True)
 def sgn(s: float) -> float:
     """Sign function, sgn(0) = 0 (seed 002 eq. 19, seed 000 eq. 11)."""
     return 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
 
 
+@njit(cache=True)
 def sat(s: float, delta: float) -> float:
     """Saturation ``sat(s/δ)``: s/δ inside the boundary layer |s| ≤ δ, ±1 outside.
 
-    Seed 002 eq. 29 (boundary layer δ), seed 000 eq. 29 (Δ). ``delta`` > 0.
+    Seed 002 eq. 29 (boundary layer δ), seed 000 eq. 29 (Δ). ``delta`` > 0. The laws call
+    :func:`switch`, which multiplies by a stored 1/δ instead.
     """
     x = s / delta
     return 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
 
 
+@njit(cache=True)
 def theta(s: float, tau: float) -> float:
     """Seed 000's continuous switching function ``Θ(s) = s / (|s| + τ)`` (eq. 30), τ > 0.
 
@@ -94,17 +230,33 @@ def theta(s: float, tau: float) -> float:
     return s / (abs(s) + tau)
 
 
-def switching_function(name: str, width: float = 0.0, *, key: str = "switching") -> Callable[
-    [float], float
+@njit(cache=True)
+def switch(code: float, width: float, s: float) -> float:
+    """The switching function ``w(s)`` of a channel: ``code`` SW_SGN (sgn), SW_SAT
+    (``sat(s/δ)``, ``width`` = 1/δ) or SW_THETA (Θ, ``width`` = τ); see :func:`switching_code`.
+
+    sat multiplies by the stored 1/δ rather than dividing by δ: ``s·(1/δ)`` can differ from
+    ``s/δ`` in the last bit, and the multiplication is what the traces recorded before the law
+    was compiled once used (the Python closure held ``1/δ``)."""
+    if code == SW_SAT:
+        x = s * width
+        return 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
+    if code == SW_THETA:
+        return s / (abs(s) + width)
+    return sgn(s)
+
+
+def switching_code(name: str, width: float = 0.0, *, key: str = "switching") -> tuple[
+    float, float
 ]:
-    """The switching function called ``name``: ``"sgn"``, ``"sat"`` (width = δ) or ``"theta"``
-    (width = τ), as a one-argument callable ``w(s)``.
+    """``(CH_SW, CH_W)`` of the switching function called ``name``: ``"sgn"``, ``"sat"``
+    (width = δ, stored as 1/δ) or ``"theta"`` (width = τ), for :func:`switch`.
 
     Raises :class:`~uav_mj.errors.ConfigError` (naming ``key``) on an unknown name or a width
-    ≤ 0 for ``sat``/``theta``.
+    ≤ 0 (or not finite) for ``sat``/``theta``.
     """
     if name == "sgn":
-        return sgn
+        return SW_SGN, 0.0
     if name not in ("sat", "theta"):
         raise ConfigError(
             f"unknown switching function {name!r}; expected one of "
@@ -118,25 +270,14 @@ def switching_function(name: str, width: float = 0.0, *, key: str = "switching")
             key=key,
         )
     if name == "sat":
-        inv = 1.0 / width
-
-        def _sat(s: float) -> float:
-            x = s * inv
-            return 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
-
-        return _sat
-
-    tau = float(width)
-
-    def _theta(s: float) -> float:
-        return s / (abs(s) + tau)
-
-    return _theta
+        return SW_SAT, 1.0 / width
+    return SW_THETA, float(width)
 
 
 # --------------------------------------------------------------------------- powers and surfaces
 
 
+@njit(cache=True)
 def signed_pow(x: float, a: float) -> float:
     """``sign(x) |x|^a`` for a > 0: the papers' ``e^{q/p}`` (p, q odd) on real numbers.
 
@@ -145,6 +286,7 @@ def signed_pow(x: float, a: float) -> float:
     return x**a if x >= 0.0 else -((-x) ** a)
 
 
+@njit(cache=True)
 def nonsingular_gains(a: float, eps: float) -> tuple[float, float]:
     """``k3 = (2 − a) ε^{a−1}``, ``k4 = (a − 1) ε^{a−2}`` of seed 002 eq. 27 (a = q/p).
 
@@ -154,6 +296,7 @@ def nonsingular_gains(a: float, eps: float) -> tuple[float, float]:
     return (2.0 - a) * eps ** (a - 1.0), (a - 1.0) * eps ** (a - 2.0)
 
 
+@njit(cache=True)
 def nonsingular_power(e: float, a: float, eps: float, k3: float, k4: float) -> tuple[float, float]:
     """Seed 002's non-singular switch ``h(e)`` (eqs. 26–27) and its slope ``h'(e)``.
 
@@ -173,21 +316,23 @@ def nonsingular_power(e: float, a: float, eps: float, k3: float, k4: float) -> t
     return k3 * e + k4 * e * ae, k3 + 2.0 * k4 * ae
 
 
+def put(P: np.ndarray, o: int, value: object, key: str) -> None:
+    """``P[o] = float(value)``, refusing a non-finite value: the kernel would run on it without
+    complaint (the gain checks do not cover every value the laws read, e.g. NaN bounds)."""
+    v = float(value)  # type: ignore[arg-type]
+    if not math.isfinite(v):
+        raise ConfigError(f"the compiled kernel needs a finite value, got {value!r}", key=key)
+    P[o] = v
+
+
 class SlidingChannel:
-    """One channel of the fast terminal sliding-mode laws of seeds 002 and 000.
+    """The constants of one channel of the fast terminal sliding-mode laws of seeds 002 and 000
+    (the law itself is :func:`channel_law`, on the block :meth:`block` writes).
 
     Surface (seed 002 eq. 13 with the non-singular h of eqs. 26–27; seed 000 eq. 8 with
     α = δ, β = σ, a = n/m)::
 
         s = ė + α e + β h(e),         ds/dt = ë + (α + β h'(e)) ė
-
-    Law, for ``ë = f + b (1 − ρ) u + F-bounded bias·b + D-bounded disturbance − ẍ_d``::
-
-        u = 1/(1 − ρ) · [ (ẍ_d − f − (α + β h'(e)) ė − k s − (η + D + k_pow |s|^r) w(s)) / b
-                          − F w(s) ]
-
-    so that, with w = sgn, ``ṡ = −k s − (η + k_pow |s|^r) sgn s`` + (disturbance − D sgn s) +
-    b (bias − F sgn s): V = s²/2 decreases outside s = 0.
 
     * FTSMC (seed 002 eq. 19): ``k = k1``, ``k_pow = k2``, ``r = r``, ``η = 0``, D the bound
       |Δf + d| ≤ D, ρ = F = 0. The eq. 19 L term includes the factor q/p (SPEC §4.1).
@@ -195,13 +340,14 @@ class SlidingChannel:
       the ``−α F sgn s`` bias compensation.
     * RBF-SMC: β = 0 (linear surface ``s = ė + c e``), f includes the network output.
 
-    ``power`` = 1 (or β = 0) gives a linear surface and skips h. ``eps`` (> 0 when power < 1) is
-    the half-width of the non-singular region. ``switching``/``width`` select w
-    (:func:`switching_function`). After :meth:`law`, ``self.s`` holds the surface value.
+    ``power`` = 1 (or β = 0) gives a linear surface and skips h (k3 = k4 = 0). ``eps`` (> 0 when
+    power < 1) is the half-width of the non-singular region. ``switching``/``width`` select w
+    (:func:`switching_code`: ``sw``, ``w``). ``s``: the channel's last surface value, made
+    current after a flight by the controller's ``unpack``.
     """
 
-    __slots__ = ("alpha", "beta", "dterm", "eps", "eta", "k", "k3", "k4", "k_pow", "power", "r",
-                 "s", "sw")
+    __slots__ = ("alpha", "beta", "eps", "eta", "k", "k3", "k4", "k_pow", "power", "r", "s",
+                 "sw", "w")
 
     def __init__(
         self,
@@ -226,7 +372,7 @@ class SlidingChannel:
         self.eta = float(eta)
         self.k_pow = float(k_pow)
         self.r = float(r)
-        self.sw = switching_function(switching, width, key=key)
+        self.sw, self.w = switching_code(switching, width, key=key)
         if self.beta != 0.0 and self.power != 1.0:
             if not self.eps > 0.0:
                 raise ConfigError(
@@ -236,75 +382,31 @@ class SlidingChannel:
         else:
             self.k3 = self.k4 = 0.0
         self.s = 0.0
-        self.dterm = 0.0
 
-    def surface(self, e: float, de: float) -> float:
-        """``s`` (seed 002 eq. 26); stores it in ``self.s`` and ``(α + β h'(e)) ė`` in
-        ``self.dterm`` (the surface-derivative term of eq. 17 / eq. 12)."""
-        if self.k3 != 0.0 or self.k4 != 0.0:
-            h, dh = nonsingular_power(e, self.power, self.eps, self.k3, self.k4)
-        elif self.beta != 0.0:  # power == 1: linear term
-            h, dh = e, 1.0
-        else:
-            h = dh = 0.0
-        s = de + self.alpha * e + self.beta * h
-        self.s = s
-        self.dterm = (self.alpha + self.beta * dh) * de
-        return s
+    def write(self, P: np.ndarray, o: int, key: str) -> None:
+        """This channel into the channel block ``P[o:o + CH_N]``."""
+        for j, name in enumerate(_CH_NAMES):
+            put(P, o + j, getattr(self, name), f"{key}.{name}")
+        put(P, o + CH_SW, self.sw, f"{key}.switching")
+        put(P, o + CH_W, self.w, f"{key}.switching")
 
-    def reaching(self, s: float, D: float = 0.0) -> float:
-        """Reaching term ``k s + (η + D + k_pow |s|^r) w(s)`` (seed 002 eq. 19, seed 000 eq. 11
-        with the D of eq. 12)."""
-        g = self.eta + D
-        if self.k_pow != 0.0:
-            g += self.k_pow * abs(s) ** self.r
-        return self.k * s + g * self.sw(s)
-
-    def law(
-        self,
-        e: float,
-        de: float,
-        acc_d: float,
-        f: float,
-        b: float,
-        D: float = 0.0,
-        rho: float = 0.0,
-        F: float = 0.0,
-    ) -> float:
-        """Control ``u`` of one channel (see class docstring).
-
-        ``e, de``: error and its rate; ``acc_d``: ẍ_d; ``f, b``: known drift and input gain;
-        ``D``: disturbance bound (units of ẍ); ``rho``: known effectiveness loss (< 1); ``F``:
-        bias bound (units of u, seed 000's α_j F_j).
-        """
-        s = self.surface(e, de)
-        u = (acc_d - f - self.dterm - self.reaching(s, D)) / b
-        if F != 0.0:
-            u -= F * self.sw(s)
-        if rho != 0.0:
-            u /= 1.0 - rho
-        return u
+    def block(self) -> np.ndarray:
+        """This channel alone as a block (offset 0), e.g. for ``channel_law(ch.block(), 0, …)``."""
+        P = np.zeros(CH_N)
+        self.write(P, 0, "channel")
+        return P
 
 
 class NonsingularTerminalChannel(SlidingChannel):
-    """Non-singular fast terminal sliding mode (NFTSM) channel.
+    """The constants of one non-singular fast terminal sliding mode (NFTSM) channel (the law is
+    :func:`nt_law`, surface :func:`nt_surface`).
 
     Surface (Yang & Yang, Int. J. Robust Nonlinear Control 21, 2011; Feng, Yu & Man,
     Automatica 38, 2002, in the "fast" form)::
 
-        s = e + |e|^{γ1} sgn(e) / α + |ė|^{γ2} sgn(ė) / β,     1 < γ2 < 2,  γ1 > γ2,
+        s = e + |e|^{γ1} sgn(e) / α + |ė|^{γ2} sgn(ė) / β,     1 < γ2 < 2,  γ1 > γ2.
 
-        ds/dt = ė (1 + (γ1/α) |e|^{γ1−1}) + (γ2/β) |ė|^{γ2−1} ë.
-
-    With ``ë = f + b u − ẍ_d + Δ`` the law of :meth:`SlidingChannel.law` takes as
-    surface-derivative term ``(β/γ2) |ė|^{2−γ2} sgn(ė) (1 + (γ1/α)|e|^{γ1−1})``, which cancels
-    the first part of ds/dt, so ``ṡ = (γ2/β) |ė|^{γ2−1} [Δ − k s − (η + D + k_pow|s|^r) w(s)]``.
-
-    Singularity guard: the textbook derivation writes the equivalent control with
-    ``ė / |ė|^{γ2−1}``, which is 0/0 at ė = 0; we evaluate ``|ė|^{2−γ2}`` directly (exponent
-    2 − γ2 ∈ (0, 1)), which is 0 at ė = 0, and ``|e|^{γ1−1}`` has a positive exponent: no
-    division by ė or e anywhere. At ė = 0, s ≠ 0 the law still gives ë = −(reaching) ≠ 0, so
-    ė = 0 is not an attractor off the surface (Feng et al. 2002).
+    ``inv_alpha`` = 1/α and ``inv_beta`` = 1/β are computed here once.
     """
 
     __slots__ = ("gamma1", "gamma2", "inv_alpha", "inv_beta")
@@ -332,18 +434,123 @@ class NonsingularTerminalChannel(SlidingChannel):
         self.inv_alpha = 1.0 / self.alpha
         self.inv_beta = 1.0 / self.beta
 
-    def surface(self, e: float, de: float) -> float:
-        """NFTSM surface; stores ``s`` and the surface-derivative term (class docstring)."""
-        ae = abs(e)
-        ade = abs(de)
-        g1, g2 = self.gamma1, self.gamma2
-        pe = ae ** (g1 - 1.0)  # |e|^{γ1−1}, γ1 > 1: finite at 0
-        pde = ade ** (g2 - 1.0)  # |ė|^{γ2−1}, γ2 > 1: finite at 0
-        s = e + self.inv_alpha * pe * e + self.inv_beta * pde * de
-        self.s = s
-        # (β/γ2) |ė|^{2−γ2} sgn ė (1 + (γ1/α)|e|^{γ1−1}); |ė|^{2−γ2} sgn ė = signed_pow(ė, 2−γ2)
-        self.dterm = (self.beta / g2) * signed_pow(de, 2.0 - g2) * (1.0 + g1 * self.inv_alpha * pe)
-        return s
+    def write(self, P: np.ndarray, o: int, key: str) -> None:
+        """This channel into the NFTSM channel block ``P[o:o + NT_N]``."""
+        super().write(P, o, key)
+        for j, name in ((NT_GAMMA1, "gamma1"), (NT_GAMMA2, "gamma2"),
+                        (NT_INV_ALPHA, "inv_alpha"), (NT_INV_BETA, "inv_beta")):
+            put(P, o + j, getattr(self, name), f"{key}.{name}")
+
+    def block(self) -> np.ndarray:
+        P = np.zeros(NT_N)
+        self.write(P, 0, "channel")
+        return P
+
+
+@njit(cache=True)
+def channel_surface(P: np.ndarray, o: int, e: float, de: float) -> tuple[float, float]:
+    """``(s, dterm)`` of the channel block at ``o``: ``s`` (seed 002 eq. 26) and
+    ``(α + β h'(e)) ė`` (the surface-derivative term of eq. 17 / seed 000 eq. 12)."""
+    k3 = P[o + CH_K3]
+    k4 = P[o + CH_K4]
+    beta = P[o + CH_BETA]
+    if k3 != 0.0 or k4 != 0.0:
+        h, dh = nonsingular_power(e, P[o + CH_POWER], P[o + CH_EPS], k3, k4)
+    elif beta != 0.0:  # power == 1: linear term
+        h = e
+        dh = 1.0
+    else:
+        h = 0.0
+        dh = 0.0
+    alpha = P[o + CH_ALPHA]
+    s = de + alpha * e + beta * h
+    return s, (alpha + beta * dh) * de
+
+
+@njit(cache=True)
+def channel_reaching(P: np.ndarray, o: int, s: float, D: float) -> float:
+    """Reaching term ``k s + (η + D + k_pow |s|^r) w(s)`` (seed 002 eq. 19, seed 000 eq. 11
+    with the D of eq. 12)."""
+    g = P[o + CH_ETA] + D
+    k_pow = P[o + CH_KPOW]
+    if k_pow != 0.0:
+        g += k_pow * abs(s) ** P[o + CH_R]
+    return P[o + CH_K] * s + g * switch(P[o + CH_SW], P[o + CH_W], s)
+
+
+@njit(cache=True)
+def channel_law(
+    P: np.ndarray, o: int, e: float, de: float, acc_d: float, f: float, b: float, D: float,
+    rho: float, F: float,
+) -> tuple[float, float]:
+    """``(u, s)``: the control of one channel and its surface value.
+
+    Law, for ``ë = f + b (1 − ρ) u + F-bounded bias·b + D-bounded disturbance − ẍ_d``::
+
+        u = 1/(1 − ρ) · [ (ẍ_d − f − (α + β h'(e)) ė − k s − (η + D + k_pow |s|^r) w(s)) / b
+                          − F w(s) ]
+
+    so that, with w = sgn, ``ṡ = −k s − (η + k_pow |s|^r) sgn s`` + (disturbance − D sgn s) +
+    b (bias − F sgn s): V = s²/2 decreases outside s = 0.
+
+    ``e, de``: error and its rate; ``acc_d``: ẍ_d; ``f, b``: known drift and input gain;
+    ``D``: disturbance bound (units of ẍ); ``rho``: known effectiveness loss (< 1); ``F``:
+    bias bound (units of u, seed 000's α_j F_j). Pass 0.0 for no D, ρ, F.
+    """
+    s, dterm = channel_surface(P, o, e, de)
+    u = (acc_d - f - dterm - channel_reaching(P, o, s, D)) / b
+    if F != 0.0:
+        u -= F * switch(P[o + CH_SW], P[o + CH_W], s)
+    if rho != 0.0:
+        u /= 1.0 - rho
+    return u, s
+
+
+@njit(cache=True)
+def nt_surface(P: np.ndarray, o: int, e: float, de: float) -> tuple[float, float]:
+    """``(s, dterm)`` of the NFTSM channel block at ``o`` (:class:`NonsingularTerminalChannel`)::
+
+        s = e + |e|^{γ1} sgn(e)/α + |ė|^{γ2} sgn(ė)/β,
+        ds/dt = ė (1 + (γ1/α) |e|^{γ1−1}) + (γ2/β) |ė|^{γ2−1} ë.
+
+    With ``ë = f + b u − ẍ_d + Δ`` the law of :func:`channel_law` takes as surface-derivative
+    term ``dterm = (β/γ2) |ė|^{2−γ2} sgn(ė) (1 + (γ1/α)|e|^{γ1−1})``, which cancels the first
+    part of ds/dt, so ``ṡ = (γ2/β) |ė|^{γ2−1} [Δ − k s − (η + D + k_pow|s|^r) w(s)]``.
+
+    Singularity guard: the textbook derivation writes the equivalent control with
+    ``ė / |ė|^{γ2−1}``, which is 0/0 at ė = 0; we evaluate ``|ė|^{2−γ2}`` directly (exponent
+    2 − γ2 ∈ (0, 1)), which is 0 at ė = 0, and ``|e|^{γ1−1}`` has a positive exponent: no
+    division by ė or e anywhere. At ė = 0, s ≠ 0 the law still gives ë = −(reaching) ≠ 0, so
+    ė = 0 is not an attractor off the surface (Feng et al. 2002). ``β/γ2`` is divided at every
+    call (as the traces recorded before the law was compiled once did).
+    """
+    ae = abs(e)
+    ade = abs(de)
+    g1 = P[o + NT_GAMMA1]
+    g2 = P[o + NT_GAMMA2]
+    inv_alpha = P[o + NT_INV_ALPHA]
+    pe = ae ** (g1 - 1.0)  # |e|^{γ1−1}, γ1 > 1: finite at 0
+    pde = ade ** (g2 - 1.0)  # |ė|^{γ2−1}, γ2 > 1: finite at 0
+    s = e + inv_alpha * pe * e + P[o + NT_INV_BETA] * pde * de
+    # (β/γ2) |ė|^{2−γ2} sgn ė (1 + (γ1/α)|e|^{γ1−1}); |ė|^{2−γ2} sgn ė = signed_pow(ė, 2−γ2)
+    dterm = (P[o + CH_BETA] / g2) * signed_pow(de, 2.0 - g2) * (1.0 + g1 * inv_alpha * pe)
+    return s, dterm
+
+
+@njit(cache=True)
+def nt_law(
+    P: np.ndarray, o: int, e: float, de: float, acc_d: float, f: float, b: float, D: float,
+    rho: float, F: float,
+) -> tuple[float, float]:
+    """``(u, s)``: the law of :func:`channel_law` (same reaching term, D, ρ, F) on the NFTSM
+    surface of :func:`nt_surface`; pass 0.0 for no D, ρ, F."""
+    s, dterm = nt_surface(P, o, e, de)
+    u = (acc_d - f - dterm - channel_reaching(P, o, s, D)) / b
+    if F != 0.0:
+        u -= F * switch(P[o + CH_SW], P[o + CH_W], s)
+    if rho != 0.0:
+        u /= 1.0 - rho
+    return u, s
 
 
 # --------------------------------------------------------------------------- finite-time bounds
@@ -385,36 +592,53 @@ def exponential_reaching_time(s0: float, k: float, eta: float) -> float:
 # --------------------------------------------------------------------------- cascade pieces
 
 
-class FilteredDerivative:
-    """First-order filtered ("dirty") derivative ``s / (T s + 1)`` at a fixed period dt.
+@njit(cache=True)
+def fd_update(S: np.ndarray, o: int, a: float, b: float, x: float) -> float:
+    """First-order filtered ("dirty") derivative ``s / (T s + 1)`` at a fixed period dt, state
+    ``S[o:o + 3]`` = (prev, y, started), ``a = T/(T + dt)``, ``b = 1/(T + dt)``.
 
     Backward-Euler discretisation: ``y_k = (T y_{k−1} + x_k − x_{k−1}) / (T + dt)``. The first
     sample only initialises (y = 0), so a reference that starts away from zero gives no spike.
     """
-
-    __slots__ = ("a", "b", "prev", "started", "y")
-
-    def __init__(self, T: float, dt: float):
-        self.a = T / (T + dt)
-        self.b = 1.0 / (T + dt)
-        self.prev = 0.0
-        self.y = 0.0
-        self.started = False
-
-    def reset(self) -> None:
-        self.prev = 0.0
-        self.y = 0.0
-        self.started = False
-
-    def update(self, x: float) -> float:
-        if self.started:
-            self.y = self.a * self.y + self.b * (x - self.prev)
-        else:
-            self.started = True
-        self.prev = x
-        return self.y
+    if S[o + FD_STARTED] != 0.0:
+        S[o + FD_Y] = a * S[o + FD_Y] + b * (x - S[o + FD_PREV])
+    else:
+        S[o + FD_STARTED] = 1.0
+    S[o + FD_PREV] = x
+    return S[o + FD_Y]
 
 
+@njit(cache=True)
+def sensed_state(meas: np.ndarray) -> tuple[
+    float, float, float, float, float, float, float, float, float, float, float, float, float,
+    float, float,
+]:
+    """``(x, y, z, vx, vy, vz, φ, θ, ψ, φ̇, θ̇, ψ̇, p, q, r)`` (SI, world/body) from ``meas``.
+
+    The Euler-angle rates are computed from the gyro by the exact ZYX kinematics
+    ``[φ̇, θ̇, ψ̇] = W(φ, θ) [p, q, r]`` (a few float operations), not by the papers' small-angle
+    ``φ̇ ≈ p`` (seed 002 §3, SPEC §1): the surfaces are then built on the true error rates; the
+    model terms keep the papers' small-angle form ``φ̈ ≈ ṗ = a1 θ̇ψ̇ + τx/Ixx``.
+    """
+    phi = meas[M_EULER]
+    th = meas[M_EULER + 1]
+    p = meas[M_OMEGA]
+    q = meas[M_OMEGA + 1]
+    r = meas[M_OMEGA + 2]
+    sf = math.sin(phi)
+    cf = math.cos(phi)
+    ct = math.cos(th)
+    if abs(ct) < 1e-6:  # gimbal lock: W(φ, θ) is singular; never near it below max_tilt
+        ct = math.copysign(1e-6, ct)
+    tt = math.sin(th) / ct
+    dphi = p + (sf * q + cf * r) * tt
+    dth = cf * q - sf * r
+    dpsi = (sf * q + cf * r) / ct
+    return (meas[M_POS], meas[M_POS + 1], meas[M_POS + 2], meas[M_VEL], meas[M_VEL + 1],
+            meas[M_VEL + 2], phi, th, meas[M_EULER + 2], dphi, dth, dpsi, p, q, r)
+
+
+@njit(cache=True)
 def thrust_and_attitude(
     ax: float, ay: float, az: float, yaw_d: float, mass: float, tan_tilt: float, az_min: float
 ) -> tuple[float, float, float, float, float, float]:
@@ -446,11 +670,103 @@ def thrust_and_attitude(
         ay *= c
         h2 = hmax * hmax
     norm = math.sqrt(h2 + az * az)
-    cy, sy = math.cos(yaw_d), math.sin(yaw_d)
+    cy = math.cos(yaw_d)
+    sy = math.sin(yaw_d)
     x = (ax * sy - ay * cy) / norm
     phi_d = math.asin(1.0 if x > 1.0 else (-1.0 if x < -1.0 else x))
     theta_d = math.atan((ax * cy + ay * sy) / az)
     return mass * norm, phi_d, theta_d, ax, ay, az
+
+
+@njit(cache=True)
+def attitude_command(
+    P: np.ndarray, ax: float, ay: float, az: float, yaw_d: float
+) -> tuple[float, float, float, float, float, float]:
+    """:func:`thrust_and_attitude` (seed 002 eq. 28) with this cascade's limits."""
+    return thrust_and_attitude(ax, ay, az, yaw_d, P[K_MASS], P[K_TAN_TILT], P[K_AZ_MIN])
+
+
+@njit(cache=True)
+def attitude_reference(
+    P: np.ndarray, S: np.ndarray, phi_d: float, theta_d: float, ref: np.ndarray
+) -> tuple[float, float, float, float, float, float]:
+    """``(φ̇_d, θ̇_d, ψ̇_d, φ̈_d, θ̈_d, ψ̈_d)``.
+
+    φ_d, θ_d come from the position loop; their derivatives are either a first-order filtered
+    derivative (``"filtered"``: rate = filtered difference of φ_d, acceleration = filtered
+    difference of that rate, time constant ``deriv_tau``), the rate alone (``"rate"``, zero
+    acceleration) or 0 (``"zero"``). ψ_d and its derivatives come from the reference.
+    """
+    mode = P[K_DERIV]
+    if mode == DERIV_FILTERED:
+        dphi = fd_update(S, S_DPHI, P[K_FD], P[K_FD + 1], phi_d)
+        dth = fd_update(S, S_DTHETA, P[K_FD + 2], P[K_FD + 3], theta_d)
+        ddphi = fd_update(S, S_DDPHI, P[K_FD + 4], P[K_FD + 5], dphi)
+        ddth = fd_update(S, S_DDTHETA, P[K_FD + 6], P[K_FD + 7], dth)
+    elif mode == DERIV_RATE:
+        dphi = fd_update(S, S_DPHI, P[K_FD], P[K_FD + 1], phi_d)
+        dth = fd_update(S, S_DTHETA, P[K_FD + 2], P[K_FD + 3], theta_d)
+        ddphi = 0.0
+        ddth = 0.0
+    else:
+        dphi = 0.0
+        dth = 0.0
+        ddphi = 0.0
+        ddth = 0.0
+    return dphi, dth, ref[R_YAW_RATE], ddphi, ddth, ref[R_YAW_ACC]
+
+
+@njit(cache=True)
+def write_surfaces(out: np.ndarray, sx: float, sy: float, sz: float, sphi: float, sth: float,
+                   spsi: float, phi_d: float, th_d: float, psi_d: float) -> None:
+    """The six sliding variables (telemetry 0–5 of every SMC here) and the desired attitude."""
+    out[O_TEL] = sx
+    out[O_TEL + 1] = sy
+    out[O_TEL + 2] = sz
+    out[O_TEL + 3] = sphi
+    out[O_TEL + 4] = sth
+    out[O_TEL + 5] = spsi
+    out[O_RPY] = phi_d
+    out[O_RPY + 1] = th_d
+    out[O_RPY + 2] = psi_d
+
+
+@njit(cache=True)
+def clip_wrench(P: np.ndarray, fz: float, tx: float, ty: float, tz: float,
+                out: np.ndarray) -> None:
+    """The wrench clipped to what the actuators can give, into ``out[O_CMD:O_CMD + 4]``: Fz to
+    ``[0, Σ_i max(B4[0,i] ctrl_max_i, B4[0,i] ctrl_min_i)]`` and each torque to its per-axis
+    extremes over the actuator box (0.6375 N·m roll/pitch and 0.0994 N·m yaw on the Pixhawk
+    quad). The coupling between thrust and torque limits is left to the allocator."""
+    fz_max = P[K_FZ_MAX]
+    lo0, lo1, lo2 = P[K_TAU_LO], P[K_TAU_LO + 1], P[K_TAU_LO + 2]
+    hi0, hi1, hi2 = P[K_TAU_HI], P[K_TAU_HI + 1], P[K_TAU_HI + 2]
+    out[O_CMD] = 0.0 if fz < 0.0 else (fz_max if fz > fz_max else fz)
+    out[O_CMD + 1] = lo0 if tx < lo0 else (hi0 if tx > hi0 else tx)
+    out[O_CMD + 2] = lo1 if ty < lo1 else (hi1 if ty > hi1 else ty)
+    out[O_CMD + 3] = lo2 if tz < lo2 else (hi2 if tz > hi2 else tz)
+
+
+@njit(cache=True)
+def wrap(a: float) -> float:
+    """Angle wrapped to [−π, π) (cheaper than atan2 for the yaw error); numba's float ``%``
+    follows Python's (sign of the divisor), which this relies on."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit(cache=True)
+def pymax(a: float, b: float) -> float:
+    """Python's ``max(a, b)`` (b only when strictly larger: same result with NaN and ±0)."""
+    return b if b > a else a
+
+
+@njit(cache=True)
+def pymin(a: float, b: float) -> float:
+    """Python's ``min(a, b)``."""
+    return b if b < a else a
+
+
+# --------------------------------------------------------------------------- gain checks (Python)
 
 
 def triple(value: object, name: str) -> tuple[float, float, float]:
@@ -483,54 +799,54 @@ def check_range(name: str, value: object, lo: float, hi: float) -> None:
             raise ConfigError(f"must lie in ({lo:g}, {hi:g}), got {value!r}", key=name)
 
 
-class CascadeBase:
+# --------------------------------------------------------------------------- the cascade class
+
+
+class CascadeBase(KernelController):
     """What every cascade SMC here shares (seed 002 Fig. 5, seed 000 Fig. 2).
 
-    Holds the nominal constants read once from :class:`NominalParams` as floats, and gives:
+    :meth:`_init_cascade` checks the common gains and reads the nominal constants once from
+    :class:`~uav_mj.params.NominalParams` as floats (``mass``, ``gravity``, ``Ixx`` … ``a3``,
+    ``tan_tilt``, ``az_min``, ``fz_max``, ``tau_lo``/``tau_hi``, the filter coefficients);
+    :meth:`pack_cascade` writes them and the six :attr:`channels` into ``P``;
+    :func:`unpack_surfaces` writes a step's surfaces, desired attitude and telemetry back. The
+    law pieces are the ``@njit`` functions of this module (:func:`sensed_state`,
+    :func:`attitude_command`, :func:`attitude_reference`, :func:`clip_wrench`).
 
-    * :meth:`state`: the sensed state as floats. The Euler-angle rates are computed from the
-      gyro by the exact ZYX kinematics ``[φ̇, θ̇, ψ̇] = W(φ, θ) [p, q, r]`` (a few float
-      operations), not by the papers' small-angle ``φ̇ ≈ p`` (seed 002 §3, SPEC §1): the
-      surfaces are then built on the true error rates; the model terms keep the papers'
-      small-angle form ``φ̈ ≈ ṗ = a1 θ̇ψ̇ + τx/Ixx``.
-    * :meth:`attitude_command`: eq. 28 with the tilt and thrust-direction limits.
-    * :meth:`attitude_reference`: φ_d, θ_d come from the position loop; their derivatives are
-      either a first-order filtered derivative (``"filtered"``: rate = filtered difference of
-      φ_d, acceleration = filtered difference of that rate, time constant ``deriv_tau``) or 0
-      (``"zero"``). ψ_d and its derivatives come from the reference.
-    * :meth:`clip_wrench`: the wrench clipped to what the actuators can give: Fz to
-      ``[0, Σ_i max(B4[0,i] ctrl_max_i, B4[0,i] ctrl_min_i)]`` and each torque to its per-axis
-      extremes over the actuator box (0.6375 N·m roll/pitch and 0.0994 N·m yaw on the Pixhawk
-      quad). The coupling between thrust and torque limits is left to the allocator.
+    ``gains`` is the gains object (also ``g``, :class:`KernelController`'s name for it).
     """
 
     output: ClassVar[str] = "wrench"
     name: ClassVar[str]
+    channels: tuple[SlidingChannel, ...]
 
     def _init_cascade(
         self,
-        params: NominalParams,
+        ctx,
+        gains,
         dt: float,
         max_tilt: float,
         attitude_derivative: str,
         deriv_tau: float,
-        telemetry_names: tuple[str, ...],
     ) -> None:
         if not dt > 0.0:
             raise ConfigError(f"control period dt must be > 0, got {dt!r}", key="dt")
         if not 0.0 < max_tilt < 0.5 * math.pi:
             raise ConfigError(f"must lie in (0, π/2) rad, got {max_tilt!r}", key="max_tilt")
-        if attitude_derivative not in ("filtered", "rate", "zero"):
+        if attitude_derivative not in DERIV_CODES:
             raise ConfigError(
                 f"unknown attitude_derivative {attitude_derivative!r}; expected 'filtered', "
                 "'rate' or 'zero'",
                 key="attitude_derivative",
             )
         check_positive("deriv_tau", deriv_tau)
+        KernelController.__init__(self, ctx, gains)
+        self.gains = gains
+        params = ctx.params
         self.params = params
         self.dt = float(dt)
         self.mass = float(params.mass)
-        self.g = float(params.gravity)
+        self.gravity = float(params.gravity)
         Ixx, Iyy, Izz = (float(v) for v in np.diag(params.inertia))
         self.Ixx, self.Iyy, self.Izz = Ixx, Iyy, Izz
         # seed 002 eq. 11 / seed 000 eq. 2 (J_r γ̇ = 0, SPEC §2.3)
@@ -539,7 +855,7 @@ class CascadeBase:
         self.a3 = (Ixx - Iyy) / Izz
         self.tan_tilt = math.tan(max_tilt)
         # Thrust cannot point down; 10 % of g keeps eq. 28's division by U_z + g well away from 0.
-        self.az_min = 0.1 * self.g
+        self.az_min = 0.1 * self.gravity
         B4 = np.asarray(params.B4, dtype=float)
         lo = np.minimum(B4 * params.ctrl_min, B4 * params.ctrl_max).sum(axis=1)
         hi = np.maximum(B4 * params.ctrl_min, B4 * params.ctrl_max).sum(axis=1)
@@ -547,70 +863,39 @@ class CascadeBase:
         self.tau_lo = tuple(float(v) for v in lo[1:])
         self.tau_hi = tuple(float(v) for v in hi[1:])
         self.attitude_derivative = attitude_derivative
-        self._dphi = FilteredDerivative(deriv_tau, dt)
-        self._dtheta = FilteredDerivative(deriv_tau, dt)
-        self._ddphi = FilteredDerivative(deriv_tau, dt)
-        self._ddtheta = FilteredDerivative(deriv_tau, dt)
-        self.telemetry_names = telemetry_names
-        self.telemetry = np.zeros(len(telemetry_names))
-        self.desired_rpy = np.zeros(3)
+        # the four filters φ̇_d, θ̇_d, φ̈_d, θ̈_d (fd_update) share T = deriv_tau
+        T = float(deriv_tau)
+        self.fd_ab = (T / (T + self.dt), 1.0 / (T + self.dt))
 
-    def _reset_cascade(self) -> None:
-        for d in (self._dphi, self._dtheta, self._ddphi, self._ddtheta):
-            d.reset()
-        self.telemetry[:] = 0.0
-        self.desired_rpy[:] = 0.0
-
-    @staticmethod
-    def state(meas: Measurement) -> tuple[float, ...]:
-        """``(x, y, z, vx, vy, vz, φ, θ, ψ, φ̇, θ̇, ψ̇, p, q, r)`` as floats (SI, world/body)."""
-        x, y, z = meas.pos_w.tolist()
-        vx, vy, vz = meas.vel_w.tolist()
-        phi, th, psi = meas.euler_rpy.tolist()
-        p, q, r = meas.omega_b.tolist()
-        sf, cf = math.sin(phi), math.cos(phi)
-        ct = math.cos(th)
-        if abs(ct) < 1e-6:  # gimbal lock: W(φ, θ) is singular; never near it below max_tilt
-            ct = math.copysign(1e-6, ct)
-        tt = math.sin(th) / ct
-        dphi = p + (sf * q + cf * r) * tt
-        dth = cf * q - sf * r
-        dpsi = (sf * q + cf * r) / ct
-        return x, y, z, vx, vy, vz, phi, th, psi, dphi, dth, dpsi, p, q, r
-
-    def attitude_command(
-        self, ax: float, ay: float, az: float, yaw_d: float
-    ) -> tuple[float, float, float, float, float, float]:
-        """:func:`thrust_and_attitude` (seed 002 eq. 28) with this controller's limits."""
-        return thrust_and_attitude(ax, ay, az, yaw_d, self.mass, self.tan_tilt, self.az_min)
-
-    def attitude_reference(
-        self, phi_d: float, theta_d: float, ref: ReferenceSample
-    ) -> tuple[float, float, float, float, float, float]:
-        """``(φ̇_d, θ̇_d, ψ̇_d, φ̈_d, θ̈_d, ψ̈_d)`` (see class docstring)."""
-        if self.attitude_derivative == "filtered":
-            dphi = self._dphi.update(phi_d)
-            dth = self._dtheta.update(theta_d)
-            ddphi = self._ddphi.update(dphi)
-            ddth = self._ddtheta.update(dth)
-        elif self.attitude_derivative == "rate":
-            dphi = self._dphi.update(phi_d)
-            dth = self._dtheta.update(theta_d)
-            ddphi = ddth = 0.0
-        else:
-            dphi = dth = ddphi = ddth = 0.0
-        return dphi, dth, float(ref.yaw_rate), ddphi, ddth, float(ref.yaw_acc)
-
-    def clip_wrench(self, fz: float, tx: float, ty: float, tz: float) -> np.ndarray:
-        """The clipped wrench ``[Fz, τx, τy, τz]`` as a new array (the caller may keep it)."""
-        lo, hi = self.tau_lo, self.tau_hi
-        fz = 0.0 if fz < 0.0 else (self.fz_max if fz > self.fz_max else fz)
-        tx = lo[0] if tx < lo[0] else (hi[0] if tx > hi[0] else tx)
-        ty = lo[1] if ty < lo[1] else (hi[1] if ty > hi[1] else ty)
-        tz = lo[2] if tz < lo[2] else (hi[2] if tz > hi[2] else tz)
-        return np.array((fz, tx, ty, tz))
+    def pack_cascade(self, P: np.ndarray, nftsm: bool = False) -> None:
+        """The constants into ``P[0:K_CH]`` and the six channels after them (CH_N each, or NT_N
+        with ``nftsm``: :class:`NonsingularTerminalChannel` blocks)."""
+        for o, name in ((K_MASS, "mass"), (K_G, "gravity"), (K_IXX, "Ixx"), (K_IYY, "Iyy"),
+                        (K_IZZ, "Izz"), (K_A1, "a1"), (K_A2, "a2"), (K_A3, "a3"),
+                        (K_TAN_TILT, "tan_tilt"), (K_AZ_MIN, "az_min"), (K_FZ_MAX, "fz_max")):
+            put(P, o, getattr(self, name), name)
+        for j in range(3):
+            put(P, K_TAU_LO + j, self.tau_lo[j], "tau_lo")
+            put(P, K_TAU_HI + j, self.tau_hi[j], "tau_hi")
+        put(P, K_DERIV, DERIV_CODES[self.attitude_derivative], "attitude_derivative")
+        for j in range(4):
+            put(P, K_FD + 2 * j, self.fd_ab[0], "deriv_tau")
+            put(P, K_FD + 2 * j + 1, self.fd_ab[1], "deriv_tau")
+        n = NT_N if nftsm else CH_N
+        kind = NonsingularTerminalChannel if nftsm else SlidingChannel
+        if len(self.channels) != 6:
+            raise ConfigError(f"expected 6 channels, got {len(self.channels)}", key="channels")
+        for i, ch in enumerate(self.channels):
+            if type(ch) is not kind:
+                raise ConfigError(f"expected a {kind.__name__}, got {type(ch).__name__}",
+                                  key=f"channel {_AXES[i]}")
+            ch.write(P, K_CH + i * n, f"channel {_AXES[i]}")
 
 
-def wrap(a: float) -> float:
-    """Angle wrapped to [−π, π) (cheaper than atan2 for the yaw error)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+def unpack_surfaces(ctrl: CascadeBase, out: np.ndarray) -> None:
+    """A step's outputs into the object: ``channel.s`` (telemetry 0–5), ``desired_rpy`` and
+    ``telemetry`` (the part of every cascade's ``unpack`` that reads ``out``)."""
+    for i, c in enumerate(ctrl.channels):
+        c.s = float(out[O_TEL + i])
+    ctrl.desired_rpy[:] = out[O_RPY:O_RPY + 3]
+    ctrl.telemetry[:] = out[O_TEL:O_TEL + len(ctrl.telemetry)]

@@ -8,7 +8,8 @@ after::
 
 ``check`` reports, per scenario, backend and trace field, whether the arrays are equal bit for
 bit, and otherwise the largest absolute difference (a libm or LAPACK difference is ≤ 1e-12 and
-must be named as the reason where accepted). Traces are machine-specific (floating point), so
+must be named as the reason where accepted); a field that is new since the golden traces is
+listed, not counted (it changes no existing value). Traces are machine-specific (floating point), so
 they are a tool for one machine, not committed files and not a CI test.
 """
 
@@ -69,10 +70,14 @@ def check(folder: Path, only: list[str], tol: float) -> int:
             ref = dict(np.load(ref_file))
             tr = _fly(path, backend, meta["duration"])
             worst, exact = 0.0, True
-            notes = []
+            notes: list[str] = []
+            added: list[str] = []
             for k in sorted(set(ref) | set(tr)):
-                if k not in tr or k not in ref:
-                    notes.append(f"{k}: only in {'golden' if k in ref else 'new'}")
+                if k in tr and k not in ref:
+                    added.append(k)  # a new field changes no existing value: noted, not a failure
+                    continue
+                if k not in tr:
+                    notes.append(f"{k}: only in golden")
                     exact = False
                     continue
                 a, b = ref[k], tr[k]
@@ -94,8 +99,9 @@ def check(folder: Path, only: list[str], tol: float) -> int:
                 else "DIFFERS")
             if verdict == "DIFFERS" or (not exact and worst > tol):
                 bad += 1
+            extra = f"  (new fields: {', '.join(added)})" if added else ""
             print(f"{path.stem:24s} {backend:8s} {verdict}" + (f"  ({'; '.join(notes[:4])})"
-                                                             if notes else ""))
+                                                             if notes else "") + extra)
     print(f"{bad} run(s) differ beyond {tol:g}")
     return 1 if bad else 0
 

@@ -12,13 +12,14 @@ import math
 import os
 import shutil
 import signal
+import subprocess
+import sys
 import textwrap
 from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
 
-from uav_mj import campaign as cm
 from uav_mj.campaign import (
     NONDETERMINISTIC_COLUMNS,
     load_campaign,
@@ -27,6 +28,8 @@ from uav_mj.campaign import (
     throughput,
     write_table,
 )
+from uav_mj.campaign import flight as campaign_flight
+from uav_mj.campaign import journal as campaign_journal
 from uav_mj.errors import ConfigError
 from uav_mj.report import wilson, write_report
 
@@ -272,7 +275,7 @@ def test_ctrl_c_leaves_a_valid_partial_table(tmp_path, monkeypatch):
     no result is lost, the table and report are written, and --resume flies the rest."""
     path = write(tmp_path, HEAD + '[axes]\n"sim.seed" = [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]\n')
     out = tmp_path / "out"
-    real_write = cm._Journal.write
+    real_write = campaign_journal._Journal.write
     written = []
 
     def write_then_interrupt(self, result):
@@ -281,7 +284,7 @@ def test_ctrl_c_leaves_a_valid_partial_table(tmp_path, monkeypatch):
         if len(written) == 2:
             os.kill(os.getpid(), signal.SIGINT)
 
-    monkeypatch.setattr(cm._Journal, "write", write_then_interrupt)
+    monkeypatch.setattr(campaign_journal._Journal, "write", write_then_interrupt)
     with pytest.raises(KeyboardInterrupt) as info:
         run_campaign(path, out, jobs=2, quiet=True)
     r = info.value.args[0]
@@ -291,7 +294,7 @@ def test_ctrl_c_leaves_a_valid_partial_table(tmp_path, monkeypatch):
     assert all(row["status"] == "ok" for row in rows)
     assert "partial" in (out / "report.md").read_text()
 
-    monkeypatch.setattr(cm._Journal, "write", real_write)
+    monkeypatch.setattr(campaign_journal._Journal, "write", real_write)
     r = run_campaign(path, out, jobs=2, quiet=True, resume=True, report=False)
     assert len(r.ran) == 12 - len(rows) and len(table(out)) == 12
     assert len(read_journal(out)) == 12
@@ -546,20 +549,36 @@ def test_isolation_read_from_the_trace():
 
     names = ["rotor1", "rotor2", "rotor3", "rotor4"]
     no_bank = {"fault_class": np.full((5, 4), -1), "est_gain": np.full((5, 4), np.nan)}
-    assert cm._trace_isolation(no_bank, names, 2) == (None, None)
+    assert campaign_flight._trace_isolation(no_bank, names, 2) == (None, None)
     fc = np.zeros((5, 4), dtype=np.int8)
     fc[-1] = [0, 1, 2, 0]
     est = np.ones((5, 4))
     est[-1] = [1.0, 0.6, 0.0, 1.0]
-    assert cm._trace_isolation({"fault_class": fc, "est_gain": est}, names, 2) == (
+    assert campaign_flight._trace_isolation({"fault_class": fc, "est_gain": est}, names, 2) == (
         "rotor3",
         "failure",
     )
     fc[-1] = 0
-    assert cm._trace_isolation({"fault_class": fc, "est_gain": est}, names, 2) == (
+    assert campaign_flight._trace_isolation({"fault_class": fc, "est_gain": est}, names, 2) == (
         "none",
         "healthy",
     )
+
+
+def test_the_report_reads_the_results_through_the_journal_alone():
+    """No import circle: the journal imports nothing of the report, and the report imports the
+    journal alone (never the driver, which imports the report)."""
+    code = textwrap.dedent(
+        """
+        import sys
+        import uav_mj.campaign.journal
+        assert "uav_mj.report" not in sys.modules
+        import uav_mj.report
+        loaded = {m for m in sys.modules if m.startswith("uav_mj.campaign")}
+        assert loaded == {"uav_mj.campaign", "uav_mj.campaign.journal"}, loaded
+        """
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)
 
 
 def test_wilson_interval():

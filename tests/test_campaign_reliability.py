@@ -22,8 +22,9 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-from uav_mj import campaign as cm
-from uav_mj.campaign import JOURNAL, TABLE, load_campaign, read_journal, run_campaign
+from uav_mj.campaign import JOURNAL, TABLE, load_campaign, read_journal, run_campaign, write_table
+from uav_mj.campaign import driver as campaign_driver
+from uav_mj.campaign import journal as campaign_journal
 
 REPO = Path(__file__).resolve().parent.parent
 BASE = REPO / "campaigns" / "bases" / "quad_base.toml"
@@ -191,7 +192,7 @@ def test_a_journal_broken_by_the_old_append_is_recovered(four, tmp_path):
 def test_a_failed_journal_write_leaves_no_half_line(tmp_path, monkeypatch):
     """A write that fails part-way (disk full) is undone, so the next row starts a clean line."""
     row = {"flight_id": "0000-a", "index": 0, "status": "ok"}
-    j = cm._Journal(tmp_path)
+    j = campaign_journal._Journal(tmp_path)
     j.write({"row": row, "files": {}})
     real_write = os.write
 
@@ -199,10 +200,10 @@ def test_a_failed_journal_write_leaves_no_half_line(tmp_path, monkeypatch):
         real_write(fd, bytes(data)[: len(data) // 2])
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(cm.os, "write", half_then_fail)
+    monkeypatch.setattr(campaign_journal.os, "write", half_then_fail)
     with pytest.raises(OSError, match="No space"):
         j.write({"row": {**row, "flight_id": "0001-b", "index": 1}, "files": {}})
-    monkeypatch.setattr(cm.os, "write", real_write)
+    monkeypatch.setattr(campaign_journal.os, "write", real_write)
     j.write({"row": {**row, "flight_id": "0002-c", "index": 2}, "files": {}})
     j.close()
     assert journal_ids(tmp_path) == ["0000-a", "0002-c"]
@@ -216,7 +217,7 @@ def test_a_failed_table_write_keeps_the_old_table(tmp_path, monkeypatch):
         '{"flight_id": "0000-a", "index": 0, "status": "ok"}\n'
         '{"flight_id": "0001-b", "index": 1, "status": "ok"}\n'
     )
-    assert cm.write_table(tmp_path) == 2
+    assert write_table(tmp_path) == 2
     real = pq.write_table
 
     def crash_half_way(table, where, **kw):
@@ -229,7 +230,7 @@ def test_a_failed_table_write_keeps_the_old_table(tmp_path, monkeypatch):
     with open(tmp_path / JOURNAL, "a") as f:
         f.write('{"flight_id": "0002-c", "index": 2, "status": "ok"}\n')
     with pytest.raises(KeyboardInterrupt):
-        cm.write_table(tmp_path)
+        write_table(tmp_path)
     assert [r["flight_id"] for r in pq.read_table(tmp_path / TABLE).to_pylist()] == [
         "0000-a",
         "0001-b",
@@ -248,8 +249,8 @@ def test_plan_files_are_put_in_place_by_rename(tmp_path, monkeypatch):
         replaced.append(os.path.relpath(dst, out))
         real(src, dst)
 
-    monkeypatch.setattr(cm.os, "replace", spy)
-    cm._write_plan(c, out)
+    monkeypatch.setattr(campaign_journal.os, "replace", spy)
+    campaign_driver._write_plan(c, out)
     want = {"campaign.toml", "campaign.json"}
     want |= {os.path.join("flights", f.flight_id, "scenario.toml") for f in c.flights}
     assert want <= set(replaced)
@@ -341,7 +342,7 @@ def test_parent_watchdog_alone_ends_an_orphan(tmp_path):
         import os, subprocess, sys, time
         child = subprocess.Popen([sys.executable, "-c", '''
         import os, time
-        from uav_mj.campaign import _exit_with_parent
+        from uav_mj.campaign.executors import _exit_with_parent
         _exit_with_parent(os.getppid(), use_prctl=False, poll_s=0.1)
         open({ready!r}, "w").close()
         time.sleep(60)

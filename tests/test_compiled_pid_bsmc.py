@@ -1,10 +1,6 @@
-"""The compiled kernels of the PID baseline and the backstepping SMC equal the Python controllers.
-
-``controllers/compiled/pid.py`` and ``controllers/compiled/backstepping.py`` re-write
-``CascadedPID.compute`` and ``BacksteppingSMC.compute`` (with its ``ReconfigAllocator``) as numba
-kernels over the flat arrays of ``uav_mj/control/layout.py``. Here both run side by side on
-the same long input sequences (open loop: the measurements do not depend on the commands, so the
-comparison is step by step on identical inputs):
+"""The PID baseline and the backstepping SMC, each one law (``controllers/pid.py``,
+``controllers/backstepping.py``), on long open-loop input sequences (the measurements do not
+depend on the commands):
 
 * a moving reference (circle, climbing and sinking, yaw ramp across ±π), measurements around it
   with smooth errors, noise and bursts large enough to saturate the tilt, rate and integrator
@@ -13,12 +9,10 @@ comparison is step by step on identical inputs):
   estimate noise (some moves exceed the allocation's refresh tolerance), a gain fault on one
   rotor, then its failure — or a gain fault too severe for eq. 24 (the rotor is switched off).
 
-Every output element (commands, ``desired_rpy``, telemetry) is compared at every step, to 1e-12
-of max(1, |value|). Observed: the PID kernel equals bit for bit (its module docstring says why it
-can); the backstepping kernel differs by round-off where numpy hands products and
-pseudo-inverses to BLAS/LAPACK, ≤ 3e-14 of max(1, |value|) (the largest absolute difference,
-1.1e-12, on an eq. 24 margin telemetry of −1580), and the discrete state (events, removed
-rotors, yaw drop, mode, gains in use) is identical.
+What is checked: the sequences reach the limits and the reconfiguration steps they are meant to
+(modes, removal, yaw drop, eq. 24 switch-off, events), ``reset()`` restores the packed state and
+repeats a flight bit for bit, and a kernel state flown elsewhere (the compiled callback's) is
+taken over by ``unpack`` so that ``compute`` continues that flight bit for bit.
 
 Controllers are built as ``uav_mj.simulation.Simulation`` builds them (the scenario's
 ``[controller]`` table, ``NominalParams.from_model`` of the built scene, ``ControllerContext``).
@@ -38,8 +32,8 @@ pytest.importorskip("numba")
 sys.path.insert(0, str(Path(__file__).parent))
 from conftest import make_scenario
 
-from controllers.compiled import backstepping as kb
-from controllers.compiled import pid as kp
+from controllers import backstepping as kb
+from controllers import pid as kp
 from uav_mj.control.layout import (
     A_CLASS,
     A_DIAG,
@@ -72,12 +66,9 @@ from uav_mj.rotations import rpy_to_quat
 from uav_mj.simulation import Simulation
 from uav_mj.types import Diagnosis, Measurement, ReferenceSample
 
-TOL = 1e-12
 N_STEPS = 2000
 RATE_HZ = 500.0
 DT = 1.0 / RATE_HZ
-
-_PARAMS: dict[str, object] = {}
 
 
 def _controller(airframe: str, name: str, gains: dict):
@@ -213,37 +204,34 @@ def _py_objects(meas_row, ref_row, aux_row, nu, m: Measurement, r: ReferenceSamp
                      aux_row[A_CLASS : A_CLASS + nu].astype(int), int(aux_row[A_ISOLATED]))
 
 
-def _run(ctrl, kernel, meas, ref, aux, n_cmd: int, P=None, S=None):
-    """Fly both over the stream; returns (python rows, kernel rows, P, S), rows
-    [cmd, desired_rpy, telemetry] per step."""
-    if P is None:
-        P, S = kernel.pack(ctrl)
+
+
+def _fly(ctrl, meas, ref, aux, n_cmd: int) -> np.ndarray:
+    """``compute`` over the stream; rows [cmd, desired_rpy, telemetry] per step."""
     n_tel = len(ctrl.telemetry_names)
     m, r = Measurement(), ReferenceSample()
-    out = np.zeros(OUT_N)
-    py = np.empty((len(meas), n_cmd + 3 + n_tel))
-    kn = np.empty_like(py)
+    rows = np.empty((len(meas), n_cmd + 3 + n_tel))
     for k in range(len(meas)):
         diag = _py_objects(meas[k], ref[k], aux[k], n_cmd, m, r)
         u = ctrl.compute(float(aux[k, A_T]), m, r, diag)
-        py[k, :n_cmd] = u
-        py[k, n_cmd : n_cmd + 3] = ctrl.desired_rpy
-        py[k, n_cmd + 3 :] = ctrl.telemetry
+        rows[k, :n_cmd] = u
+        rows[k, n_cmd : n_cmd + 3] = ctrl.desired_rpy
+        rows[k, n_cmd + 3 :] = ctrl.telemetry
+    return rows
+
+
+def _kernel_fly(kernel, P, S, meas, ref, aux, n_cmd: int,
+                n_tel: int) -> tuple[np.ndarray, np.ndarray]:
+    """The module's ``step`` over the stream on arrays of our own (as the compiled callback
+    holds them); returns (rows as :func:`_fly`'s, the last ``out``)."""
+    out = np.zeros(OUT_N)
+    rows = np.empty((len(meas), n_cmd + 3 + n_tel))
+    for k in range(len(meas)):
         kernel.step(P, S, meas[k], ref[k], aux[k], out)
-        kn[k, :n_cmd] = out[O_CMD : O_CMD + n_cmd]
-        kn[k, n_cmd : n_cmd + 3] = out[O_RPY : O_RPY + 3]
-        kn[k, n_cmd + 3 :] = out[O_TEL : O_TEL + n_tel]
-    return py, kn, P, S
-
-
-def _assert_equal(py, kn, label=""):
-    both_nan = np.isnan(py) & np.isnan(kn)
-    bad = ~both_nan & ~(np.abs(kn - py) <= TOL * np.maximum(1.0, np.abs(py)))
-    if bad.any():
-        k, j = np.argwhere(bad)[0]
-        raise AssertionError(f"{label}: first mismatch at step {k}, column {j}: "
-                             f"python {py[k, j]!r}, kernel {kn[k, j]!r} "
-                             f"({int(bad.sum())} elements differ)")
+        rows[k, :n_cmd] = out[O_CMD : O_CMD + n_cmd]
+        rows[k, n_cmd : n_cmd + 3] = out[O_RPY : O_RPY + 3]
+        rows[k, n_cmd + 3 :] = out[O_TEL : O_TEL + n_tel]
+    return rows, out
 
 
 def test_layout_sizes():
@@ -269,50 +257,61 @@ PID_GAINS = {
 
 @pytest.mark.parametrize("airframe", ["pixhawk_quad", "tilted_hex", "wrench_quad"])
 @pytest.mark.parametrize("gains", list(PID_GAINS))
-def test_pid_kernel_equals_python(airframe, gains):
+def test_pid_reaches_its_limits_and_respects_them(airframe, gains):
     ctrl = _controller(airframe, "pid", PID_GAINS[gains])
     assert ctrl.output == "wrench"
+    g = ctrl.g
     meas, ref = _streams(N_STEPS, seed=len(airframe))
     aux = np.zeros((N_STEPS, AUX_N))
     aux[:, A_T] = np.arange(N_STEPS) * DT
-    py, kn, _, S = _run(ctrl, kp, meas, ref, aux, 4)
-    _assert_equal(py, kn, f"pid {airframe} {gains}")
-    np.testing.assert_array_equal(S[kp.S_I_POS : kp.S_I_POS + 3], ctrl.i_pos)
-    np.testing.assert_array_equal(S[kp.S_I_RATE : kp.S_I_RATE + 3], ctrl.i_rate)
+    rows = _fly(ctrl, meas, ref, aux, 4)
+    assert np.isfinite(rows).all()
     # the stream reaches the limits it is meant to
-    assert (py[:, 0] == ctrl.f_max).any()  # thrust ceiling
-    assert (py[:, 9] + ctrl.grav < 0.2 * ctrl.grav).any()  # the 0.2 g floor
-    rates = py[:, 10:13]
-    assert (np.abs(rates) >= ctrl.g.max_rate - 1e-12).any()
+    assert (rows[:, 0] == ctrl.f_max).any()  # thrust ceiling
+    assert (rows[:, 9] + ctrl.grav < 0.2 * ctrl.grav).any()  # the 0.2 g floor
+    rates = rows[:, 10:13]
+    assert (np.abs(rates) >= g.max_rate - 1e-12).any()
+    # ... and stays within them: thrust, body-rate demands (pitch, yaw: roll adds the yaw
+    # coupling −sin θ ψ̇_r after its limit), the integrators' clamps
+    assert (rows[:, 0] >= 0.0).all() and (rows[:, 0] <= ctrl.f_max).all()
+    assert (np.abs(rates[:, 1:]) <= g.max_rate).all()
+    assert max(map(abs, ctrl.i_pos)) <= g.i_pos_limit
+    assert max(map(abs, ctrl.i_rate)) <= g.i_rate_limit
+    # the tilt limit: the horizontal demand within tan(max_tilt) of the vertical one
+    tilt = np.degrees(np.arctan2(np.hypot(rows[:, 7], rows[:, 8]),
+                                 np.maximum(rows[:, 9] + ctrl.grav, 0.2 * ctrl.grav)))
+    assert tilt.max() <= g.max_tilt_deg + 1e-9 and tilt.max() > g.max_tilt_deg - 1e-6
+    if gains == "no_integral":
+        assert ctrl.i_pos == [0.0, 0.0, 0.0] and ctrl.i_rate == [0.0, 0.0, 0.0]
 
 
-def test_pid_reset_and_pack():
+def test_pid_reset_and_unpack():
     ctrl = _controller("tilted_hex", "pid", {})
     P0, S0 = kp.pack(ctrl)
+    np.testing.assert_array_equal(ctrl._S, S0)
     meas, ref = _streams(300, seed=3)
     aux = np.zeros((300, AUX_N))
     aux[:, A_T] = np.arange(300) * DT
-    py1, _, _, S = _run(ctrl, kp, meas, ref, aux, 4)
-    assert np.any(S != S0)
+    rows1 = _fly(ctrl, meas, ref, aux, 4)
+    assert np.any(ctrl._S != S0) and ctrl.i_pos != [0.0, 0.0, 0.0]
     ctrl.reset()
     P1, S1 = kp.pack(ctrl)
     np.testing.assert_array_equal(P1, P0)
     np.testing.assert_array_equal(S1, S0)
-    py2, kn2, _, _ = _run(ctrl, kp, meas, ref, aux, 4)
-    np.testing.assert_array_equal(py2, py1)
-    _assert_equal(py2, kn2, "pid after reset")
-    # unpack: a kernel flight written back into the Python object, which then continues it
+    np.testing.assert_array_equal(ctrl._S, S0)
+    np.testing.assert_array_equal(_fly(ctrl, meas, ref, aux, 4), rows1)
+    # unpack: a kernel flight on arrays of its own (the compiled callback's) taken over by the
+    # controller, which then continues it
     ctrl.reset()
     P, S = kp.pack(ctrl)
-    out = np.zeros(OUT_N)
-    for k in range(200):
-        kp.step(P, S, meas[k], ref[k], aux[k], out)
+    kn, out = _kernel_fly(kp, P, S, meas[:200], ref[:200], aux[:200], 4, 6)
+    np.testing.assert_array_equal(kn, rows1[:200])
     kp.unpack(ctrl, S, out)
-    np.testing.assert_array_equal(kp.pack(ctrl)[1], S)
+    assert ctrl.i_pos == S[kp.S_I_POS : kp.S_I_POS + 3].tolist()
+    assert ctrl.i_rate == S[kp.S_I_RATE : kp.S_I_RATE + 3].tolist()
     np.testing.assert_array_equal(ctrl.telemetry, out[O_TEL : O_TEL + 6])
-    py3, kn3, _, _ = _run(ctrl, kp, meas[200:], ref[200:], aux[200:], 4, P, S)
-    np.testing.assert_array_equal(py3, py1[200:])
-    _assert_equal(py3, kn3, "pid after unpack")
+    np.testing.assert_array_equal(ctrl.desired_rpy, out[O_RPY : O_RPY + 3])
+    np.testing.assert_array_equal(_fly(ctrl, meas[200:], ref[200:], aux[200:], 4), rows1[200:])
     with pytest.raises(TypeError):
         kp.pack(_controller("tilted_hex", "backstepping_smc", {}))
 
@@ -342,73 +341,69 @@ BSMC_CASES = {
 }
 
 
-def _bsmc_run(case: str):
-    airframe, gains, (rotor, g_fault, nan), _ = BSMC_CASES[case]
-    ctrl = _controller(airframe, "backstepping_smc", gains)
-    nu = ctrl.p.nu
+def _bsmc_streams(case: str, ctrl):
+    _, _, (rotor, g_fault, nan), _ = BSMC_CASES[case]
     meas, ref = _streams(N_STEPS, seed=7)
-    aux = _diag_stream(N_STEPS, nu, seed=11, rotor=rotor, g_fault=g_fault, nan=nan)
-    py, kn, P, S = _run(ctrl, kb, meas, ref, aux, nu)
-    return ctrl, py, kn, P, S
+    aux = _diag_stream(N_STEPS, ctrl.p.nu, seed=11, rotor=rotor, g_fault=g_fault, nan=nan)
+    return meas, ref, aux
 
 
 @pytest.mark.parametrize("case", list(BSMC_CASES))
-def test_backstepping_kernel_equals_python(case):
-    ctrl, py, kn, _, S = _bsmc_run(case)
-    _assert_equal(py, kn, case)
+def test_backstepping_sequence_reconfigures_as_meant(case):
+    airframe, gains, (rotor, _, _), first_event = BSMC_CASES[case]
+    ctrl = _controller(airframe, "backstepping_smc", gains)
+    nu = ctrl.p.nu
+    meas, ref, aux = _bsmc_streams(case, ctrl)
+    rows = _fly(ctrl, meas, ref, aux, nu)
     al = ctrl.alloc
-    nu = al.nu
-    # the discrete state agrees exactly
-    assert kb.events(S) == ctrl.events == kb.events(kb.pack(ctrl)[1])
-    np.testing.assert_array_equal(S[kb.S_ACTIVE : kb.S_ACTIVE + nu], al.active)
-    assert S[kb.S_FAILED : kb.S_FAILED + int(S[kb.S_NFAILED])].tolist() == al.failed
-    assert bool(S[kb.S_YAWDROP]) == al.yaw_dropped and S[kb.S_MODE] == al.mode_index
-    assert S[kb.S_FRAME_ANGLE] == al.frame_angle
-    np.testing.assert_array_equal(S[kb.S_USED : kb.S_USED + nu], al._used_gain)
-    _assert_equal(S[None, kb.S_EQUIV : kb.S_EQUIV + nu], al.equiv_gain[None], "equiv_gain")
-    _assert_equal(S[None, [kb.S_XI, kb.S_YAWFRAC]], np.array([[al.xi_hat, al.yaw_fraction]]),
-                  "xi, yaw_fraction")
+    S = ctrl._S
+    # the handle and the events read the law's state
+    assert ctrl.events == kb.events(S)
+    assert al.failed == S[kb.S_FAILED : kb.S_FAILED + int(S[kb.S_NFAILED])].tolist()
+    assert al.mode_index == rows[-1, nu + 3 + 9] and al.xi_hat == S[kb.S_XI]
+    # commands within the limits; removed rotors at ctrl_min
+    lo, hi = al.ctrl_min, al.ctrl_max
+    assert ((rows[:, :nu] >= lo) & (rows[:, :nu] <= hi)).all()
+    for i in al.failed:
+        assert rows[-1, i] == lo[i]
     # the sequence did what it is meant to exercise
-    _, _, (rotor, _, _), first_event = BSMC_CASES[case]
-    modes = py[:, nu + 3 + 9]
-    xi = py[:, nu + 3 + 7]
+    modes = rows[:, nu + 3 + 9]
+    xi = rows[:, nu + 3 + 7]
     assert (xi > 0).any() and (xi == 0).any()  # saturated and unsaturated steps
     if ctrl.gains.reconfigure:
         assert {0, 1, 3} <= set(modes.tolist()), set(modes.tolist())
-        assert al.yaw_dropped and al.failed == [rotor]
+        assert al.yaw_dropped and al.failed == [rotor] and al.mode == "yaw_dropped"
+        assert not al.active[rotor] and al.active.sum() == nu - 1
         assert ctrl.events[0][1].startswith(f"rotor{rotor + 1} {first_event}")
+        assert ctrl.events[0][1].endswith("; yaw dropped") and len(ctrl.events) == 1
+        # the frame of eq. 27 lies on the removed rotor's arm
+        pos = ctrl.p.rotor_pos_b[rotor]
+        assert al.frame_angle == pytest.approx(math.atan2(pos[1], pos[0]), abs=1e-12)
     else:
-        assert set(modes.tolist()) == {0.0} and not ctrl.events
+        assert set(modes.tolist()) == {0.0} and not ctrl.events and al.mode == "nominal"
 
 
-def test_backstepping_reset_and_pack_mid_flight():
-    """pack after reset() reproduces a fresh controller; pack mid-flight continues the flight."""
-    airframe, gains, (rotor, g_fault, _), _ = BSMC_CASES["hex_failure_damped"]
+def test_backstepping_reset_repeats_the_flight():
+    """reset() restores the packed state of a fresh controller; the flight then repeats."""
+    case = "hex_failure_damped"
+    airframe, gains, _, _ = BSMC_CASES[case]
     fresh = _controller(airframe, "backstepping_smc", gains)
     P0, S0 = kb.pack(fresh)
+    np.testing.assert_array_equal(fresh._S, S0)
     ctrl = _controller(airframe, "backstepping_smc", gains)
-    meas, ref = _streams(N_STEPS, seed=7)
-    aux = _diag_stream(N_STEPS, ctrl.p.nu, seed=11, rotor=rotor, g_fault=g_fault)
     nu = ctrl.p.nu
-    # fly the Python controller into yaw-dropped mode, pack it, continue both side by side
+    meas, ref, aux = _bsmc_streams(case, ctrl)
     kmid = 1500
-    _run(ctrl, kb, meas[:kmid], ref[:kmid], aux[:kmid], nu)
+    rows = _fly(ctrl, meas[:kmid], ref[:kmid], aux[:kmid], nu)
     assert ctrl.alloc.yaw_dropped and ctrl.events
-    P, S = kb.pack(ctrl)
-    np.testing.assert_array_equal(P, P0)
-    assert kb.events(S) == ctrl.events
-    py, kn, _, _ = _run(ctrl, kb, meas[kmid:], ref[kmid:], aux[kmid:], nu, P, S)
-    _assert_equal(py, kn, "continued after pack")
-    # reset: the packed state is the fresh one, and the flight repeats
     ctrl.reset()
     P1, S1 = kb.pack(ctrl)
     np.testing.assert_array_equal(P1, P0)
     np.testing.assert_array_equal(S1, S0)
-    assert kb.events(S1) == [] and S1[kb.S_MODE] == 0.0
-    py1, kn1, _, _ = _run(ctrl, kb, meas[:600], ref[:600], aux[:600], nu)
-    py2, _, _, _ = _run(fresh, kb, meas[:600], ref[:600], aux[:600], nu)
-    np.testing.assert_array_equal(py1, py2)
-    _assert_equal(py1, kn1, "after reset")
+    np.testing.assert_array_equal(ctrl._S, S0)
+    assert ctrl.events == [] and ctrl.alloc.mode == "nominal" and ctrl.alloc.failed == []
+    np.testing.assert_array_equal(_fly(ctrl, meas[:kmid], ref[:kmid], aux[:kmid], nu), rows)
+    np.testing.assert_array_equal(_fly(fresh, meas[:kmid], ref[:kmid], aux[:kmid], nu), rows)
     with pytest.raises(TypeError):
         kb.pack(_controller("tilted_hex", "pid", {}))
 
@@ -421,31 +416,37 @@ def test_backstepping_all_rotors_failed():
     aux[:, A_T] = np.arange(20) * DT
     aux[5:, A_DIAG] = 1.0
     aux[5:, A_CLASS : A_CLASS + 6] = 2
-    py, kn, _, S = _run(ctrl, kb, meas, ref, aux, 6)
-    _assert_equal(py, kn, "all failed")
-    assert kb.events(S) == ctrl.events and len(ctrl.events) == 6
-    assert math.isinf(S[kb.S_COND]) and (py[5:, :6] == 0.0).all()
+    rows = _fly(ctrl, meas, ref, aux, 6)
+    assert len(ctrl.events) == 6 and {e[0] for e in ctrl.events} == {5 * DT}
+    assert ctrl.events[0][1] == "rotor1 removed (failure); yaw dropped"
+    assert all(e[1].endswith("(failure)") for e in ctrl.events[1:])
+    assert math.isinf(ctrl.alloc.cond_att) and (rows[5:, :6] == 0.0).all()
+    assert (rows[:5, :6] > 0.0).all()
+    # nothing left to saturate: ξ̂ = 0, eq. 24 holds with its margin ‖Hα‖ (two channels)
+    assert (rows[5:, 6 + 3 + 7] == 0.0).all()
+    assert (rows[5:, 6 + 3 + 8] == kb.pack(ctrl)[0][kb.P_HA2]).all()
 
 
 def test_backstepping_unpack_after_a_kernel_flight():
-    """The kernel flies into yaw-dropped mode; unpack() makes the Python controller read (events,
-    mode, state) and continue as if it had flown."""
-    airframe, gains, (rotor, g_fault, _), _ = BSMC_CASES["hex_failure_damped"]
+    """The kernel flies into yaw-dropped mode on arrays of its own (as the compiled callback
+    does); unpack() makes the controller read it (events, mode, state) and continue it."""
+    case = "hex_failure_damped"
+    airframe, gains, (rotor, _, _), _ = BSMC_CASES[case]
+    ref_ctrl = _controller(airframe, "backstepping_smc", gains)
+    nu = ref_ctrl.p.nu
+    meas, ref, aux = _bsmc_streams(case, ref_ctrl)
+    rows = _fly(ref_ctrl, meas, ref, aux, nu)  # the uninterrupted flight
     ctrl = _controller(airframe, "backstepping_smc", gains)
-    nu = ctrl.p.nu
-    meas, ref = _streams(N_STEPS, seed=7)
-    aux = _diag_stream(N_STEPS, nu, seed=11, rotor=rotor, g_fault=g_fault)
     P, S = kb.pack(ctrl)
-    out = np.zeros(OUT_N)
     kmid = 1500
-    for k in range(kmid):
-        kb.step(P, S, meas[k], ref[k], aux[k], out)
+    n_tel = len(ctrl.telemetry_names)
+    kn, out = _kernel_fly(kb, P, S, meas[:kmid], ref[:kmid], aux[:kmid], nu, n_tel)
+    np.testing.assert_array_equal(kn, rows[:kmid])
+    assert ctrl.events == [] and ctrl.alloc.mode == "nominal"  # not yet taken over
     kb.unpack(ctrl, S, out)
     text = f"rotor{rotor + 1} removed (failure); yaw dropped"
     assert ctrl.events == kb.events(S) == [(1200 * DT, text)]
     assert ctrl.alloc.mode == "yaw_dropped" and ctrl.alloc.failed == [rotor]
-    np.testing.assert_array_equal(ctrl.telemetry, out[O_TEL : O_TEL + len(ctrl.telemetry)])
-    _, S2 = kb.pack(ctrl)
-    _assert_equal(S2[None], S[None], "pack(unpack(S))")
-    py, kn, _, _ = _run(ctrl, kb, meas[kmid:], ref[kmid:], aux[kmid:], nu, P, S)
-    _assert_equal(py, kn, "continued after unpack")
+    np.testing.assert_array_equal(ctrl.telemetry, out[O_TEL : O_TEL + n_tel])
+    np.testing.assert_array_equal(_fly(ctrl, meas[kmid:], ref[kmid:], aux[kmid:], nu),
+                                  rows[kmid:])

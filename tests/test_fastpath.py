@@ -220,20 +220,39 @@ def test_non_finite_command_is_a_divergence_on_the_compiled_path(monkeypatch):
     assert mujoco.get_mjcb_control() is None
 
 
-def test_backend_choice_and_its_errors(monkeypatch):
-    from controllers.nftsmc import NFTSMC
+def test_backend_choice_and_its_errors(monkeypatch, tmp_path):
+    import sys
 
-    # every shipped controller has a twin: take NFTSMC's away, as for a researcher's new law
-    monkeypatch.setattr(NFTSMC, "kernel", None)
-    # a controller without a kernel flies the Python path under "auto" ...
-    sim = Simulation(make_scenario("pixhawk_quad", controller={"name": "nftsmc"}))
-    assert sim.backend == "python"
-    # ... and is a clear error when the scenario insists on the compiled path
-    with pytest.raises(ConfigError) as err:
-        Simulation(make_scenario("pixhawk_quad", controller={"name": "nftsmc"},
-                                 sim={"backend": "compiled"}))
+    # every shipped controller has a kernel: a researcher's plain Python law has none
+    (tmp_path / "my_nokernel.py").write_text(
+        "from controllers.template import TemplateGains\n"
+        "import numpy as np\n"
+        "class Plain:\n"
+        "    name = 'nokernel'\n"
+        "    output = 'wrench'\n"
+        "    Gains = TemplateGains\n"
+        "    telemetry_names = ()\n"
+        "    def __init__(self, ctx, gains):\n"
+        "        self.m, self.g = ctx.params.mass, ctx.params.gravity\n"
+        "        self.telemetry, self.desired_rpy = np.zeros(0), np.zeros(3)\n"
+        "    def reset(self):\n"
+        "        pass\n"
+        "    def compute(self, t, meas, ref, diag):\n"
+        "        return np.array([self.m * self.g, 0.0, 0.0, 0.0])\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    plain = {"name": "my_nokernel:Plain"}
+    try:
+        # a controller without a kernel flies the Python path under "auto" ...
+        sim = Simulation(make_scenario("pixhawk_quad", controller=plain))
+        assert sim.backend == "python"
+        # ... and is a clear error when the scenario insists on the compiled path
+        with pytest.raises(ConfigError) as err:
+            Simulation(make_scenario("pixhawk_quad", controller=plain,
+                                     sim={"backend": "compiled"}))
+    finally:
+        sys.modules.pop("my_nokernel", None)
     msg = str(err.value)
-    assert "sim.backend" in msg and "nftsmc" in msg and "kernel" in msg
+    assert "sim.backend" in msg and "nokernel" in msg and "kernel" in msg
     with pytest.raises(ConfigError) as err:
         make_scenario("pixhawk_quad", sim={"backend": "numba"})
     assert "sim.backend" in str(err.value)
@@ -297,16 +316,37 @@ def test_observer_bank_flies_compiled_with_the_same_diagnosis_and_events(repo):
     assert (a.trace["fault_class"][-1] > 0).any()
 
 
-def test_a_kernel_that_does_not_import_is_reported(monkeypatch):
-    from controllers.pid import CascadedPID
+def test_a_kernel_that_does_not_import_is_reported(monkeypatch, tmp_path):
+    import sys
 
-    monkeypatch.setattr(CascadedPID, "kernel", "controllers.compiled.no_such_kernel")
-    pid = {"name": "pid"}
-    with pytest.warns(RuntimeWarning, match="no_such_kernel.*cannot be imported"):
-        sim = Simulation(make_scenario("pixhawk_quad", controller=pid))
-    assert sim.backend == "python"
-    with pytest.raises(ConfigError, match=r"sim\.backend.*no_such_kernel"):
-        Simulation(make_scenario("pixhawk_quad", controller=pid, sim={"backend": "compiled"}))
+    # a plain Python law whose class names a kernel module that does not exist
+    (tmp_path / "my_plain.py").write_text(
+        "from controllers.template import TemplateController, TemplateGains\n"
+        "import numpy as np\n"
+        "class Plain:\n"
+        "    name = 'plain'\n"
+        "    output = 'wrench'\n"
+        "    kernel = 'controllers.compiled.no_such_kernel'\n"
+        "    Gains = TemplateGains\n"
+        "    telemetry_names = ()\n"
+        "    def __init__(self, ctx, gains):\n"
+        "        self.m, self.g = ctx.params.mass, ctx.params.gravity\n"
+        "        self.telemetry, self.desired_rpy = np.zeros(0), np.zeros(3)\n"
+        "    def reset(self):\n"
+        "        pass\n"
+        "    def compute(self, t, meas, ref, diag):\n"
+        "        return np.array([self.m * self.g, 0.0, 0.0, 0.0])\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    plain = {"name": "my_plain:Plain"}
+    try:
+        with pytest.warns(RuntimeWarning, match="no_such_kernel.*cannot be imported"):
+            sim = Simulation(make_scenario("pixhawk_quad", controller=plain))
+        assert sim.backend == "python"
+        with pytest.raises(ConfigError, match=r"sim\.backend.*no_such_kernel"):
+            Simulation(make_scenario("pixhawk_quad", controller=plain,
+                                     sim={"backend": "compiled"}))
+    finally:
+        sys.modules.pop("my_plain", None)
 
 
 def test_chunks_always_land_on_the_hook_interval():
@@ -409,3 +449,29 @@ def test_an_unchecked_mujoco_layout_flies_python_and_says_so(monkeypatch, table)
     assert res.trace["t"][-1] > 0.0 and np.all(np.isfinite(res.trace["pos_w"]))
     with pytest.raises(ConfigError, match=r"sim\.backend.*MuJoCo \d+\.\d+"):
         Simulation(make_scenario("pixhawk_quad", sim={"backend": "compiled"}))
+
+
+def test_the_callback_digest_follows_what_a_kernel_imports(tmp_path, monkeypatch):
+    """A researcher's kernel outside the package, calling a helper in a second file: editing
+    the helper must rebuild the callback (numba's own cache sees only the kernel's file)."""
+    import importlib
+    import sys
+
+    from uav_mj import fastpath
+
+    (tmp_path / "my_helper_mod.py").write_text("from numba import njit\n@njit\ndef h(x):\n"
+                                               "    return 2.0 * x\n")
+    (tmp_path / "my_kernel_mod.py").write_text("from my_helper_mod import h\nK = 1\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        kernel = importlib.import_module("my_kernel_mod")
+        files = fastpath._linked_files([kernel])
+        assert tmp_path / "my_helper_mod.py" in files and tmp_path / "my_kernel_mod.py" in files
+        assert not any("site-packages" in f.parts and "numba" in f.parts for f in files)
+        before = fastpath._sources_digest([kernel])
+        (tmp_path / "my_helper_mod.py").write_text("from numba import njit\n@njit\ndef h(x):\n"
+                                                   "    return 3.0 * x\n")
+        assert fastpath._sources_digest([kernel]) != before
+    finally:
+        sys.modules.pop("my_kernel_mod", None)
+        sys.modules.pop("my_helper_mod", None)

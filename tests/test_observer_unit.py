@@ -21,16 +21,9 @@ import math
 import numpy as np
 import pytest
 
-from controllers.observers.ekf_bank import (
-    EKFBank,
-    EKFBankGains,
-    MotorLag,
-    RotorModel,
-    SingleRotorEKF,
-    input_matrix,
-    process_jacobian,
-    process_model,
-)
+from controllers.observers import ekf_bank as eb
+from controllers.observers.ekf_bank import EKFBank, EKFBankGains, RotorModel
+from controllers.observers.ekf_filter import observable_into
 from uav_mj.params import NominalParams
 from uav_mj.rotations import quat_to_matrix, quat_to_rpy
 from uav_mj.types import Measurement
@@ -259,6 +252,108 @@ def _random_inputs(params, rng, k):
 
 
 # ----------------------------------------------------------------------------------------------
+# Textbook oracle: the model and one EKF per filter with full matrices (readable, slow)
+# ----------------------------------------------------------------------------------------------
+
+
+class MotorLag:
+    """Nominal first-order lag, exact for a command held over one period (ekf_bank docstring):
+    ``advance(u)`` returns ``(T_mean, T_next)``; the state starts at the first command."""
+
+    def __init__(self, motor_tau, dt):
+        tau = np.asarray(motor_tau, dtype=float)
+        self.decay = np.exp(-dt / tau)
+        self.mean_factor = tau / dt * (1.0 - self.decay)
+        self.T = None
+
+    def advance(self, u):
+        u = np.asarray(u, dtype=float)
+        if self.T is None:
+            self.T = u.copy()
+        T_mean = u + (self.T - u) * self.mean_factor
+        self.T = u + (self.T - u) * self.decay
+        return T_mean, self.T.copy()
+
+
+def process_model(model, x, i, T_mean, T_next, base, a_drag):
+    """x⁺ = f(x, u) of filter i (ekf_bank docstring). x = [p, q, r, a_x, a_y, a_z, g_i]."""
+    w = np.array(base, dtype=float)
+    w[i] = x[6]
+    om = x[:3]
+    dt = model.dt
+    om_next = om + dt * (model.JinvBt @ (w * T_mean)
+                         - model.Jinv @ np.cross(om, model.J @ om)
+                         - model.JinvD @ om)
+    a_next = model.Bf_m @ (w * T_next) + a_drag
+    return np.concatenate([om_next, a_next, [x[6]]])
+
+
+def process_jacobian(model, x, i, T_mean, T_next):
+    """Analytic Φ̄_i = ∂f/∂x (7, 7) of filter i (seed 001 eq. 15 with our model)."""
+    dt = model.dt
+    Phi = np.zeros((7, 7))
+    Phi[:3, :3] = np.eye(3) + dt * (model.rate_matrix(x[:3]) - model.JinvD)
+    Phi[:3, 6] = dt * model.JinvBt[:, i] * T_mean[i]
+    Phi[3:6, 6] = model.Bf_m[:, i] * T_next[i]
+    Phi[6, 6] = 1.0
+    return Phi
+
+
+def input_matrix(model, i, T_mean, T_next, base):
+    """Γ̄_i (7, nu): ∂x⁺/∂(relative thrust of rotor j), column i zeroed (seed 001 eq. 16)."""
+    G = np.zeros((7, model.nu))
+    G[:3] = model.dt * model.JinvBt * (base * T_mean)
+    G[3:6] = model.Bf_m * (base * T_next)
+    G[:, i] = 0.0
+    return G
+
+
+class SingleRotorEKF:
+    """Observer i as a plain EKF with full 7×7 matrices: the oracle of the bank's structured,
+    compiled filter step (which skips Φ̄'s zeros, expands the Joseph form with H = [I₆ 0] and
+    factorises S by Cholesky). It applies the divergence guards every step, the bank every 8th
+    (inactive here)."""
+
+    def __init__(self, model, i, gains):
+        self.model, self.i, self.gains = model, i, gains
+        self.H = np.hstack([np.eye(6), np.zeros((6, 1))])
+        self.R = np.diag(np.concatenate(gains.measurement_variances()))
+        self.Qx = np.diag(np.concatenate([gains.q_omega, gains.q_acc, [gains.q_gain]]))
+        self.x = np.zeros(7)
+        self.P = np.eye(7)
+        self.nis = 0.0
+        self.loglik = 0.0
+
+    def init(self, omega, acc):
+        g = self.gains
+        self.x = np.concatenate([omega, acc, [g.g0]])
+        self.P = np.diag([g.p0_omega] * 3 + [g.p0_acc] * 3 + [g.p0_gain])
+
+    def step(self, T_mean, T_next, base, z, a_drag):
+        m, i, g = self.model, self.i, self.gains
+        Phi = process_jacobian(m, self.x, i, T_mean, T_next)
+        x_pred = process_model(m, self.x, i, T_mean, T_next, base, a_drag)
+        Gam = input_matrix(m, i, T_mean, T_next, base)
+        P_pred = g.S * Phi @ self.P @ Phi.T + g.q_thrust_rel**2 * Gam @ Gam.T + self.Qx  # eq. 18
+        H, R = self.H, self.R
+        nu_ = z - H @ x_pred
+        S_in = H @ P_pred @ H.T + R
+        K = np.linalg.solve(S_in, H @ P_pred).T  # = P⁻Hᵀ S⁻¹ (S, P⁻ symmetric)
+        self.x = x_pred + K @ nu_
+        IKH = np.eye(7) - K @ H
+        self.P = IKH @ P_pred @ IKH.T + K @ R @ K.T  # Joseph form
+        self.P = 0.5 * (self.P + self.P.T)
+        self.nis = float(nu_ @ np.linalg.solve(S_in, nu_))
+        self.loglik = -0.5 * (self.nis + np.linalg.slogdet(S_in)[1] + 6 * math.log(2 * math.pi))
+        lo, hi = g.gain_bounds
+        self.x[6] = min(max(self.x[6], lo), hi)
+        if self.P[6, 6] > g.p_gain_max:
+            f = math.sqrt(g.p_gain_max / self.P[6, 6])
+            self.P[6, :] *= f
+            self.P[:, 6] *= f
+
+
+# ----------------------------------------------------------------------------------------------
 # Model and filter mathematics
 # ----------------------------------------------------------------------------------------------
 
@@ -284,16 +379,10 @@ def test_jacobian_matches_central_differences(i):
                      - process_model(m, xm, i, T_mean, T_next, base, a_drag)) / (2 * h)
     scale = np.maximum(np.abs(Phi), 1e-3)
     assert np.max(np.abs(num - Phi) / scale) < 1e-6
-    # the a-columns are exactly zero: the specific force has no memory (module docstring)
+    # the a-columns are exactly zero: the specific force has no memory (ekf_bank docstring);
+    # the bank's compiled filter, which skips them, equals the full-matrix EKF built on this
+    # Φ̄ (test_bank_equals_per_filter_loop)
     assert np.all(Phi[:, 3:6] == 0.0)
-
-    # the bank builds the same Φ̄ (with √S folded in) for filter i
-    bank = EKFBank(P, EKFBankGains(), 0.002)
-    bank.start(x[:3], x[3:6])
-    bank.x[:] = x
-    bank.filter_step(T_mean, T_next, base, np.zeros(6), a_drag)
-    np.testing.assert_allclose(bank._Phi[i] / math.sqrt(bank.gains.S), Phi, rtol=1e-12,
-                               atol=1e-15)
 
 
 def test_ekf_equals_plain_kalman_filter_on_linear_model():
@@ -344,15 +433,13 @@ def test_ekf_equals_plain_kalman_filter_on_linear_model():
         assert np.max(np.abs(PP - bank.P)) < 1e-12 * np.abs(PP).max()
 
 
-@pytest.mark.parametrize("backend", ["numpy", "numba"])
-def test_bank_equals_per_filter_loop(backend):
-    if backend == "numba":
-        pytest.importorskip("numba")
+def test_bank_equals_per_filter_loop():
+    """The compiled filter step of all filters equals one textbook EKF per filter (full
+    matrices, LU solves) to 1e-12: state, covariance, νᵀS⁻¹ν and log-likelihood."""
     P = hex_params(drag_angular=(0.01, 0.01, 0.03))
-    G = EKFBankGains(q_thrust_rel=0.02, q_gain=1e-6, backend=backend)
+    G = EKFBankGains(q_thrust_rel=0.02, q_gain=1e-6)
     dt = 0.002
     bank = EKFBank(P, G, dt)
-    assert bank.backend == backend
     refs = [SingleRotorEKF(bank.model, i, G) for i in range(6)]
     rng = np.random.default_rng(1)
     om0, acc0 = np.array([0.3, -0.2, 0.5]), np.array([0.1, 0.0, 9.8])
@@ -406,7 +493,7 @@ def test_no_fault_no_alarm_for_six_seconds(seed):
     late = log["t"] > 0.3
     # estimates sit at 1 within well under the 0.15 environmental band
     assert np.abs(log["est"][late] - 1.0).max() < 0.02
-    assert bank.decision.isolated == -1
+    assert bank.isolated == -1
 
 
 def test_thirty_percent_loss_on_rotor3_isolates_rotor3_only():
@@ -502,7 +589,7 @@ def test_log_space_statistics_do_not_underflow_over_long_runs():
     # the product underflowed to exact zeros during the fault transient and can never recover,
     # although after re-basing the healthy filters explain the data as well as rotor 3's
     assert np.count_nonzero(naive == 0.0) >= 1
-    L = bank.decision.loglik
+    L = bank.accumulated_loglik
     assert np.all(np.isfinite(L))
     assert L.min() >= G.loglik_floor / (1.0 - lam) - 1e-9
     p = bank.probabilities()
@@ -577,13 +664,101 @@ def test_measurement_noise_from_the_sensor_model():
         EKFBankGains(r_acc=(0.0, 1e-3, 1e-3))
 
 
+def _decide(bank, t, g_raw, nis, nis_logdet, observable=None):
+    """One decision step of the bank's law (``ekf_bank._decide``, what ``step`` runs after the
+    filters) on given filter outputs; returns the committed class changes (rotor, old, new)."""
+    S, nu = bank.kernel_S, bank.nu
+    bank.x[:, 6] = g_raw
+    bank.nis[:] = nis
+    bank._nis_logdet[:] = nis_logdet
+    S[eb.W_OBS:eb.W_OBS + nu] = True if observable is None else observable
+    n0 = len(bank.events)
+    eb._decide(bank.kernel_P, S, nu, t, observable is not None)
+    eb._outputs(bank.kernel_P, S, nu, bank._diag, bank._tel)  # as step ends
+    rec = S[eb.S_EV:eb.S_EV + eb.EV_REC * int(S[eb.S_EV_N])].reshape(-1, eb.EV_REC)
+    changes = [(int(r[1]), int(r[2]), int(r[3])) for r in rec]
+    bank._drain_events()
+    assert len(bank.events) == n0 + len(changes)
+    return changes
+
+
+def test_decision_window_classes_hysteresis_confirmation_isolation():
+    """The decision on synthetic filter outputs (nis = 6: consistent, δ² = 10.24), defaults:
+    no trust before a full window; β̂ bands 0.15 ± 0.03 and 0.9 ± 0.03; a class is committed
+    confirm_time after it is first seen; among healthy rotors past the threshold only the one of
+    largest log-likelihood goes up, one per step; re-basing of the others; isolated."""
+    G = EKFBankGains()
+    dt = 0.002
+    bank = EKFBank(hex_params(), G, dt)
+    N = bank.n_window
+    assert N == 20
+    nis = np.full(6, 6.0)
+    dev = np.full(6, 10.0)
+    dev[2] = 5.0  # rotor 3's filter explains the data best (isolation gate)
+    k = 0
+
+    def run(g_raw, n, dev=dev, nis=nis):
+        nonlocal k
+        out = []
+        for _ in range(n):
+            out += [(k * dt, c) for c in _decide(bank, k * dt, g_raw, nis, dev + nis)]
+            k += 1
+        return out
+
+    g = np.ones(6)
+    g[2] = 0.5
+    assert run(g, N - 1) == [] and bank.trusted[2] == 1.0  # window not yet full: not trusted
+    assert run(g, 1) == [] and bank.trusted[2] == 0.5  # full: trusted (target now pending)
+    bank.reset()
+    k = 0
+    g[2] = 0.83  # β̂ = 0.17: inside the band below 0.15 + h, stays healthy
+    assert run(g, 100) == [] and bank.trusted[2] == 0.83
+    g[2] = 0.80  # β̂ = 0.20: a gain fault, committed confirm_time after it is first seen
+    t_seen = k * dt
+    ch = run(g, 20)
+    assert [c for _, c in ch] == [(2, 0, 1)]
+    assert ch[0][0] - t_seen == pytest.approx(G.confirm_time, abs=1e-9)
+    assert bank.events[-1][1] == "rotor3: gain fault, β̂=0.20"
+    # re-basing: the others assume rotor 3 at its estimate, their own gain restarts from their
+    # trusted value with the initial variance
+    assert bank.base[2] == 0.8 and np.all(bank.base[[0, 1, 3, 4, 5]] == 1.0)
+    assert np.all(bank.P[[0, 1, 3, 4, 5], 6, :6] == 0.0)
+    assert np.all(bank.P[[0, 1, 3, 4, 5], 6, 6] == G.p0_gain) and bank.isolated == 2
+    g[2] = 0.87  # β̂ = 0.13: inside the band above 0.15 − h, stays a gain fault
+    assert run(g, 50) == []
+    g[2] = 0.05  # β̂ = 0.95 ≥ 0.9 + h: failure
+    assert [c for _, c in run(g, 20)] == [(2, 1, 2)] and bank.fault_class[2] == 2
+    g[2] = 0.12  # β̂ = 0.88 ≥ 0.9 − h: stays a failure
+    assert run(g, 50) == []
+    g[2] = 0.16  # β̂ = 0.84 < 0.9 − h: back to a gain fault
+    assert [c for _, c in run(g, 20)] == [(2, 2, 1)]
+    g[2] = 0.95  # β̂ = 0.05 < 0.15 − h: healthy again
+    assert [c for _, c in run(g, 20)] == [(2, 1, 0)] and bank.isolated == -1
+
+    # isolation: rotors 2 and 5 both past the threshold; 5's filter explains the data best
+    bank.reset()
+    k = 0
+    g = np.ones(6)
+    g[[1, 4]] = 0.7
+    d = np.full(6, 10.0)
+    d[4] = 5.0  # smaller deviance = larger accumulated log-likelihood
+    d[1] = 7.0
+    ch = run(g, 40, dev=d)
+    # rotor 5 first; rotor 2 is held healthy while it is not the best explanation, then, as the
+    # best of the remaining healthy rotors, accepted in turn (sequential acceptance): its target
+    # is first seen only after 5's acceptance, so it is committed a confirm time later
+    assert [c for _, c in ch] == [(4, 0, 1), (1, 0, 1)]
+    assert ch[1][0] - ch[0][0] >= G.confirm_time - 1e-9
+    assert list(bank.fault_class) == [0, 1, 0, 0, 1, 0]
+    assert bank.isolated == 1  # equal β̂: the first of the largest
+
+
 def test_unexcited_rotor_is_neither_trusted_nor_declared():
     """A rotor commanded to (near) zero thrust has an unobservable gain: the gate keeps its
     trusted estimate and class, however far its filter state drifts."""
-    from controllers.observers.decision import FaultDecision
-
     G = EKFBankGains()
-    dec = FaultDecision(6, 0.002, G)
+    P = hex_params()
+    bank = EKFBank(P, G, 0.002)
     nis = np.full(6, 6.0)
     g_raw = np.ones(6)
     g_raw[1] = 0.5  # filter 2's state has drifted (its variance grew while unexcited)
@@ -592,20 +767,28 @@ def test_unexcited_rotor_is_neither_trusted_nor_declared():
     obs = np.ones(6, dtype=bool)
     obs[1] = False
     for k in range(200):
-        assert dec.update(k * 0.002, g_raw, nis, dev + nis, obs) == []
-    assert dec.trusted[1] == 1.0 and dec.fault_class[1] == 0
+        assert _decide(bank, k * 0.002, g_raw, nis, dev + nis, obs) == []
+    assert bank.trusted[1] == 1.0 and bank.fault_class[1] == 0
     changes = [c for k in range(200, 260)
-               for c in dec.update(k * 0.002, g_raw, nis, dev + nis, np.ones(6, dtype=bool))]
+               for c in _decide(bank, k * 0.002, g_raw, nis, dev + nis, np.ones(6, dtype=bool))]
     assert changes == [(1, 0, 1)]  # once excited (and consistent) it may be declared
 
     # the bank's gate: thrust below min_excitation × hover for any time ⇒ not observable;
     # back above it, observable again only after a whole window
-    P = hex_params()
     bank = EKFBank(P, G, 0.002)
+    kP = bank.kernel_P
+    thrust_min = kP[eb.P_THRUST_MIN:eb.P_THRUST_MIN + 6]
+    assert np.allclose(thrust_min, G.min_excitation * np.asarray(P.hover_ctrl))
+    since, out = bank._excited_since, np.zeros(6, dtype=bool)
+
+    def gate(t, T):
+        observable_into(t, T, thrust_min, since, G.window, out)
+        return out.copy()
+
     T = np.array(P.hover_ctrl, dtype=float)
-    assert bank._observable(0.0, T).all()
+    assert gate(0.0, T).all()
     T[3] = 0.1 * P.hover_ctrl[3]
-    assert list(bank._observable(0.01, T)) == [True, True, True, False, True, True]
+    assert list(gate(0.01, T)) == [True, True, True, False, True, True]
     T[3] = P.hover_ctrl[3]
-    assert not bank._observable(0.02, T)[3]
-    assert bank._observable(0.02 + G.window, T)[3]
+    assert not gate(0.02, T)[3]
+    assert gate(0.02 + G.window, T)[3]

@@ -2,6 +2,9 @@
 
 The analytic plant, airframes and sensor noise are those of ``test_observer_unit.py`` (gyro
 σ = 0.005 rad/s, accelerometer σ = 0.05 m/s², 2 kHz rigid-body integration, 500 Hz control).
+The allocation is the backstepping law's own (``controllers/backstepping.py``, written once as
+``@njit`` functions); ``ReconfigAllocator`` calls those functions on a state of its own, and
+the closed-loop tests fly the law through ``BacksteppingSMC.compute``.
 """
 
 from __future__ import annotations

@@ -23,7 +23,7 @@ def _tracked_text_files() -> list[Path]:
         files = [p for p in ROOT.rglob("*") if p.is_file() and not skip & set(p.parts)]
     texts = []
     for p in files:
-        if p.suffix in {".png", ".jpg", ".mp4", ".npz", ".rrd", ".parquet"} or not p.exists():
+        if p.suffix in {".png", ".jpg", ".mp4", ".npz", ".rrd", ".parquet"} or not p.is_file():
             continue
         texts.append(p)
     return texts

@@ -1,9 +1,11 @@
 """Unit tests of the sliding-mode controllers on analytic plants (no MuJoCo simulation).
 
-Double integrators and a single-axis attitude model check the per-channel laws against the
-papers' Lyapunov and finite-time claims; a full 6-DoF rigid body (SPEC §1 equations, thrust and
-body torques as inputs, rotor/channel saturation and first-order motor lag) checks that every
-controller flies both airframes.
+Double integrators and a single-axis attitude model check the per-channel laws (the compiled
+functions of ``controllers/smc.py``, called directly on a channel's block) against the papers'
+Lyapunov and finite-time claims; a full 6-DoF rigid body (SPEC §1 equations, thrust and body
+torques as inputs, rotor/channel saturation and first-order motor lag) checks that every
+controller flies both airframes through its ``compute`` (the same compiled ``step`` the
+simulation's compiled callback runs).
 """
 
 from __future__ import annotations
@@ -14,22 +16,34 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from controllers import ftsmc as ftsmc_law
 from controllers.ftsmc import FTSMC, FTSMCGains
 from controllers.nftsmc import NFTSMC, NFTSMCGains
 from controllers.rbf_smc import RBFSMC, RBFSMCGains
 from controllers.rgftsmc import RGFTSMC, RGFTSMCGains
 from controllers.smc import (
+    CH_K3,
+    CH_K4,
+    CH_N,
+    CH_POWER,
+    K_CH,
+    K_CTH,
     NonsingularTerminalChannel,
     SlidingChannel,
+    channel_law,
+    channel_surface,
     exponential_reaching_time,
     ftsmc_reaching_time,
     gftsm_settling_time,
     nonsingular_gains,
     nonsingular_power,
+    nt_law,
+    nt_surface,
     sat,
     sgn,
     signed_pow,
-    switching_function,
+    switch,
+    switching_code,
     theta,
     thrust_and_attitude,
 )
@@ -245,6 +259,32 @@ def ctx_for(params: NominalParams, **kw) -> ControllerContext:
 RG_PIXHAWK = RGFTSMCGains(delta_att=8.0, sigma_att=6.0, k_att=15.0)
 
 
+def law_of(ch: SlidingChannel):
+    """The compiled law (``channel_law``, or ``nt_law`` for an NFTSM channel) on the block of
+    ``ch``'s constants: ``law(e, ė, ẍ_d, f, b, D, ρ, F) -> (u, s)``."""
+    P = ch.block()
+    fn = nt_law if isinstance(ch, NonsingularTerminalChannel) else channel_law
+
+    def law(e, de, acc_d=0.0, f=0.0, b=1.0, D=0.0, rho=0.0, F=0.0):
+        return fn(P, 0, float(e), float(de), float(acc_d), float(f), float(b), float(D),
+                  float(rho), float(F))
+
+    return law
+
+
+def surface_of(ch: SlidingChannel):
+    """The compiled surface of ``ch``: ``surface(e, ė) -> (s, surface-derivative term)``."""
+    P = ch.block()
+    fn = nt_surface if isinstance(ch, NonsingularTerminalChannel) else channel_surface
+    return lambda e, de: fn(P, 0, float(e), float(de))
+
+
+def switching_fn(name: str, width: float = 0.0):
+    """``w(s)``: the compiled switching function the laws call for ``name`` and ``width``."""
+    code, w = switching_code(name, width)
+    return lambda s: switch(code, w, float(s))
+
+
 def rk4(f, x, t, h):
     k1 = f(t, x)
     k2 = f(t + h / 2, [a + h / 2 * b for a, b in zip(x, k1, strict=True)])
@@ -276,15 +316,19 @@ def test_theta_is_odd_bounded_continuous_and_tends_to_sgn():
 def test_sat_and_switching_by_name():
     assert sat(0.05, 0.1) == pytest.approx(0.5)
     assert sat(-3.0, 0.1) == -1.0 and sat(3.0, 0.1) == 1.0
-    assert switching_function("sgn")(-2.0) == -1.0
-    assert switching_function("sat", 0.2)(0.1) == pytest.approx(0.5)
-    assert switching_function("theta", 0.015)(0.015) == pytest.approx(0.5)
+    assert switching_fn("sgn")(-2.0) == -1.0 and switching_fn("sgn")(0.0) == 0.0
+    assert switching_fn("sat", 0.2)(0.1) == pytest.approx(0.5)
+    assert switching_fn("sat", 0.2)(-0.3) == -1.0
+    assert switching_fn("theta", 0.015)(0.015) == pytest.approx(0.5)
+    # the laws' sat multiplies by the stored 1/δ: the same function as s/δ to the last bit or so
+    for x in np.linspace(-0.3, 0.3, 61):
+        assert switching_fn("sat", 0.2)(x) == pytest.approx(sat(x, 0.2), rel=1e-15, abs=1e-300)
 
 
 @pytest.mark.parametrize("name", ["tanh", "Theta", ""])
 def test_bad_switching_name_raises_config_error(name):
     with pytest.raises(ConfigError, match=repr(name)):
-        switching_function(name, 0.1)
+        switching_code(name, 0.1)
     P = make_params("pixhawk")
     with pytest.raises(ConfigError, match=repr(name)):
         FTSMC(ctx_for(P), FTSMCGains(switching=name))
@@ -296,7 +340,9 @@ def test_bad_switching_name_raises_config_error(name):
 
 def test_switching_width_must_be_positive():
     with pytest.raises(ConfigError, match="width > 0"):
-        switching_function("sat", 0.0)
+        switching_code("sat", 0.0)
+    with pytest.raises(ConfigError, match="width > 0"):
+        switching_code("theta", float("inf"))
     with pytest.raises(ConfigError, match="width > 0"):
         RGFTSMC(ctx_for(make_params("wrench")), RGFTSMCGains(tau=-1.0))
 
@@ -367,13 +413,16 @@ def _channels():
 
 @pytest.mark.parametrize("name, ch", list(_channels()))
 def test_laws_finite_at_zero_error_and_rate(name, ch):
+    law, surface = law_of(ch), surface_of(ch)
     tiny = 5e-324  # smallest subnormal: |e|^{negative} would overflow here
     for e, de in [(0.0, 0.0), (-0.0, 0.0), (tiny, 0.0), (0.0, tiny), (-tiny, -tiny), (0.0, 1.0),
                   (1.0, 0.0), (1e-12, -1e-12)]:
-        u = ch.law(e, de, 0.0, 0.0, 1.0, 0.5, 0.3, 0.2)
-        assert math.isfinite(u) and math.isfinite(ch.s) and math.isfinite(ch.dterm), (e, de)
-    ch.law(0.0, 0.0, 0.0, 0.0, 1.0)
-    assert ch.s == 0.0 and ch.dterm == 0.0
+        u, s = law(e, de, 0.0, 0.0, 1.0, 0.5, 0.3, 0.2)
+        s2, dterm = surface(e, de)
+        assert math.isfinite(u) and math.isfinite(s) and math.isfinite(dterm), (e, de)
+        assert s2 == s
+    assert law(0.0, 0.0) == (0.0, 0.0)
+    assert surface(0.0, 0.0) == (0.0, 0.0)
 
 
 @pytest.mark.parametrize("cls", [FTSMC, RGFTSMC, NFTSMC, RBFSMC])
@@ -405,6 +454,7 @@ def test_ftsmc_channel_lyapunov_decrease_and_eq25_reaching_time():
     alpha, beta, a, eps, k1, k2, r, D, delta = 1.5, 0.5, 3 / 5, 0.05, 2.0, 1.0, 0.5, 0.6, 0.05
     ch = SlidingChannel(alpha=alpha, beta=beta, power=a, eps=eps, k=k1, k_pow=k2, r=r,
                         switching="sat", width=delta)
+    law, surface = law_of(ch), surface_of(ch)
     k3, k4 = nonsingular_gains(a, eps)
 
     def dist(t):
@@ -412,12 +462,12 @@ def test_ftsmc_channel_lyapunov_decrease_and_eq25_reaching_time():
 
     x, v, t = 3.0, 0.0, 0.0
     hp = 1e-4  # plant sub-step; the control is held for 10 of them (1 kHz)
-    s0 = ch.surface(x - math.sin(0.0), v - math.cos(0.0))
+    s0 = surface(x - math.sin(0.0), v - math.cos(0.0))[0]
     t_bound = ftsmc_reaching_time(s0, k1, k2, r)
     t_reach = None
     vdots = []
     while t < 6.0 - 1e-12:
-        u = ch.law(x - math.sin(t), v - math.cos(t), -math.sin(t), 0.0, 1.0, D)
+        u, _ = law(x - math.sin(t), v - math.cos(t), -math.sin(t), 0.0, 1.0, D)
         for _ in range(10):
             x, v = rk4(lambda tt, s, u=u: [s[1], u + dist(tt)], [x, v], t, hp)
             t += hp
@@ -444,8 +494,10 @@ def test_nonsingular_gains_are_eq27_and_ftsmc_uses_them(p, q, eps):
     assert k4 == pytest.approx((q / p - 1) * eps ** (q / p - 2), rel=1e-14)
     c = FTSMC(ctx_for(make_params("pixhawk")),
               FTSMCGains(p_att=p, q_att=q, epsilon_att=eps, p_pos=p, q_pos=q, epsilon_pos=eps))
-    for ch in c.channels:
+    for i, ch in enumerate(c.channels):
         assert (ch.power, ch.k3, ch.k4) == (a, k3, k4)
+        o = K_CH + i * CH_N  # and they are what the compiled law reads
+        assert (c._P[o + CH_POWER], c._P[o + CH_K3], c._P[o + CH_K4]) == (a, k3, k4)
 
 
 @pytest.mark.parametrize("switching", ["sgn", "sat"])
@@ -461,6 +513,7 @@ def test_ftsmc_law_cancels_the_surface_derivative_with_q_over_p(switching):
     P = make_params("pixhawk")
     c = FTSMC(ctx_for(P), FTSMCGains(switching=switching))
     ch = c.channels[4]  # pitch: b = 1/Iyy
+    Pk, _ = ftsmc_law.pack(c)  # the law on the controller's own constants (pitch block K_CTH)
     g = c.gains
     a, eps, al, be = ch.power, ch.eps, ch.alpha, ch.beta
     k1, k2, r, D = ch.k, ch.k_pow, ch.r, 1.0
@@ -472,13 +525,13 @@ def test_ftsmc_law_cancels_the_surface_derivative_with_q_over_p(switching):
     for _ in range(400):
         e = float(rng.choice([-1, 1]) * 10 ** rng.uniform(-5, 0))
         de, acc_d, f = (float(v) for v in rng.normal(0.0, [2.0, 3.0, 5.0]))
-        u = ch.law(e, de, acc_d, f, b, D)
+        u, s_law = channel_law(Pk, K_CTH, e, de, acc_d, f, b, D, 0.0, 0.0)
         if abs(e) >= eps:
             h, dh = math.copysign(abs(e) ** a, e), a * abs(e) ** (a - 1)
         else:
             h, dh = k3 * e + k4 * e * e * math.copysign(1, e), k3 + 2 * k4 * abs(e)
         s = de + al * e + be * h
-        assert ch.s == pytest.approx(s, rel=1e-12, abs=1e-15)
+        assert s_law == pytest.approx(s, rel=1e-12, abs=1e-15)
         sdot = (f + b * u - acc_d) + (al + be * dh) * de  # eq. 26 differentiated
         w = math.copysign(1.0, s) if switching == "sgn" else max(-1.0, min(1.0, s / g.delta_att))
         target = -k1 * s - (D + k2 * abs(s) ** r) * w
@@ -523,7 +576,8 @@ def test_eq25_bound_holds_under_the_worst_disturbance(switching, x0, v0):
     alpha, beta, a, eps, k1, k2, r, D, delta = 1.5, 0.5, 3 / 5, 0.05, 2.0, 1.0, 0.5, 0.8, 0.1
     ch = SlidingChannel(alpha=alpha, beta=beta, power=a, eps=eps, k=k1, k_pow=k2, r=r,
                         switching=switching, width=delta)
-    s0 = ch.surface(x0, v0)
+    law, surface = law_of(ch), surface_of(ch)
+    s0 = surface(x0, v0)[0]
     target = delta if switching == "sat" else 1e-3
     bound = ftsmc_reaching_time(s0, k1, k2, r)
     exact0 = _lemma_time(s0, k1, k2, r)
@@ -532,11 +586,11 @@ def test_eq25_bound_holds_under_the_worst_disturbance(switching, x0, v0):
     x, v, t, h = x0, v0, 0.0, 1e-4
     s_prev, t_hit = s0, None
     while t < 2 * bound:
-        u = ch.law(x, v, 0.0, 0.0, 1.0, D)
-        d = D * sgn(ch.s)
+        u, s_law = law(x, v, 0.0, 0.0, 1.0, D)
+        d = D * sgn(s_law)
         x, v = rk4(lambda tt, st, u=u, d=d: [st[1], u + d], [x, v], t, h)
         t += h
-        s_now = ch.surface(x, v)
+        s_now = surface(x, v)[0]
         if abs(s_now) <= target:
             t_hit = t
             break
@@ -550,17 +604,18 @@ def test_nftsm_channel_converges_on_double_integrator():
     """The NFTSM law with D ≥ |d| brings e to a small band and stays finite through ė = 0."""
     ch = NonsingularTerminalChannel(alpha=2.0, beta=1.5, gamma1=2.0, gamma2=1.5, k=2.0,
                                     eta=0.1, k_pow=1.0, switching="sat", width=0.02)
+    law = law_of(ch)
     x, v, t, h = 1.0, 0.0, 0.0, 1e-3
     crossings, last = 0, v
     for _ in range(8000):
-        u = ch.law(x, v, 0.0, 0.0, 1.0, 0.5)
+        u, s = law(x, v, 0.0, 0.0, 1.0, 0.5)
         assert math.isfinite(u)
         x, v = rk4(lambda tt, s, u=u: [s[1], u + 0.5 * math.sin(2 * tt)], [x, v], t, h)
         t += h
         crossings += (v > 0) != (last > 0)
         last = v
     assert crossings >= 1  # it passed through ė = 0 on the way
-    assert abs(x) < 0.02 and abs(ch.s) < 0.05
+    assert abs(x) < 0.02 and abs(s) < 0.05
 
 
 def test_finite_time_bounds_against_integration():
@@ -595,8 +650,8 @@ def _single_axis(rho_law, F_law, D_law, T=1.5):
     """θ̈ = f_θ + g_θ (1 − ρ) u + g_θ α f + d with ρ = 0.36, f = 2 N·m (α = 1),
     d = 2 sin(0.5πt) rad/s², g_θ = 1/1.25, f_θ = −0.5 θ̇ + 0.3 sin t (known), θ_d = 0.2 sin t,
     θ(0) = 0.5; seed 000 eq. 12 with Table 2 gains and sgn, control and RK4 at 10 kHz."""
-    ch = SlidingChannel(alpha=15.0, beta=13.0, power=13 / 15, eps=1e-3, k=60.0, eta=0.1,
-                        switching="sgn")
+    law = law_of(SlidingChannel(alpha=15.0, beta=13.0, power=13 / 15, eps=1e-3, k=60.0,
+                                eta=0.1, switching="sgn"))
     g_th, rho, bias = 1 / 1.25, 0.36, 2.0
 
     def dist(t):
@@ -608,9 +663,9 @@ def _single_axis(rho_law, F_law, D_law, T=1.5):
     while t < T:
         e, de = x - 0.2 * math.sin(t), v - 0.2 * math.cos(t)
         f_th = -0.5 * v + 0.3 * math.sin(t)
-        u = ch.law(e, de, -0.2 * math.sin(t), f_th, g_th, D_law, rho_law, F_law)
-        s0 = ch.s if s0 is None else s0
-        log.append((t, e, ch.s))
+        u, s = law(e, de, -0.2 * math.sin(t), f_th, g_th, D_law, rho_law, F_law)
+        s0 = s if s0 is None else s0
+        log.append((t, e, s))
 
         def rhs(tt, st, u=u):
             return [st[1], -0.5 * st[1] + 0.3 * math.sin(tt) + g_th * ((1 - rho) * u + bias)
@@ -883,7 +938,7 @@ def test_reaching_time_closed_forms_match_integration(switching, width, s0, b):
     from controllers.rgftsmc import reaching_time
 
     k, eta = 60.0, 2.8
-    w = switching_function(switching, width or 1.0)
+    w = switching_fn(switching, width or 1.0)
     t_cf = reaching_time(s0, b, k, eta, switching, width)
     s, t, h = s0, 0.0, 1e-5
 
@@ -1095,3 +1150,93 @@ def test_rgftsmc_oracle_on_rotor_airframe_leaves_the_bias_to_the_allocator():
     assert command(bias) == pytest.approx(healthy, rel=1e-12)
     assert healthy[0] == pytest.approx(0.625 * G)
     assert command(np.zeros(4), d1=5.0)[0] == pytest.approx(0.625 * (G - 5.0))
+
+
+# ---------------------------------------------------------------------------- construction, sync
+# (issue 14: the law is each module's compiled step; what it cannot run is refused when the
+# controller is built, and a flight's state is readable on the object after sync())
+
+BAD_FTSMC = [
+    {"alpha_pos": float("nan")}, {"k1_att": (12.0, float("inf"), 6.0)}, {"D_att": -1.0},
+    {"epsilon_pos": 0.0}, {"p_pos": 3, "q_pos": 3}, {"r_att": 1.0}, {"switching": "tanh"},
+    {"attitude_derivative": "exact"}, {"deriv_tau": float("nan")}, {"max_tilt": 2.0},
+    {"delta_att": (1.0, 0.0, 1.0)}, {"beta_att": (1.0, 2.0)},
+]
+BAD_RGFTSMC = [
+    {"gains": {"sigma_att": float("nan")}}, {"gains": {"eta_pos": -0.1}},
+    {"gains": {"m_pos": 13, "n_pos": 15}}, {"gains": {"tau": 0.0}},
+    {"gains": {"switching": "sat", "Delta": float("inf")}}, {"gains": {"rho_max": 1.0}},
+    {"gains": {"switching_pos": "tanh"}}, {"gains": {"epsilon_att": float("nan")}},
+    # the gain checks look for ≥ 0 only: NaN and inf pass them, packing refuses them
+    {"bounds": FaultBounds(F=(float("nan"), 0.0, 0.0, 0.0))},
+    {"bounds": FaultBounds(D=(0.0, float("inf"), 0.0, 0.0))}, {"knowledge": "psychic"},
+]
+BAD_OTHERS = [
+    (NFTSMC, {"omega_att": (25.0, float("nan"), 25.0)}), (NFTSMC, {"gamma2_att": 2.0}),
+    (NFTSMC, {"delta_pos": 0.0}), (NFTSMC, {"r_pos": 0.0}),
+    (RBFSMC, {"width": float("inf")}), (RBFSMC, {"n_centres": 0}),
+    (RBFSMC, {"phi_att": (0.5, 0.5, -1.0)}), (RBFSMC, {"sigma_pos": float("nan")}),
+]
+
+
+@pytest.mark.parametrize("bad", BAD_FTSMC, ids=lambda b: ",".join(b))
+def test_bad_ftsmc_gains_refused_at_construction(bad):
+    with pytest.raises(ConfigError):
+        FTSMC(ctx_for(make_params("pixhawk")), replace(FTSMCGains(), **bad))
+
+
+@pytest.mark.parametrize("bad", BAD_RGFTSMC, ids=lambda b: ",".join(
+    f"{k}={v}" if k != "gains" else ",".join(v) for k, v in b.items()))
+def test_bad_rgftsmc_gains_refused_at_construction(bad):
+    ctx = ctx_for(make_params("wrench"), knowledge="bounds",
+                  bounds=FaultBounds(F=(4.0, 0.1, 2.0, 3.0), D=(5.0, 0.5, 2.0, 1.5)))
+    ctx = replace(ctx, **{k: v for k, v in bad.items() if k != "gains"})
+    with pytest.raises(ConfigError):
+        RGFTSMC(ctx, RGFTSMCGains(**bad.get("gains", {})))
+
+
+@pytest.mark.parametrize("cls, bad", BAD_OTHERS, ids=lambda b: getattr(b, "name", None) or
+                         ",".join(b))
+def test_bad_nftsmc_rbf_gains_refused_at_construction(cls, bad):
+    with pytest.raises(ConfigError):
+        cls(ctx_for(make_params("pixhawk")), replace(cls.Gains(), **bad))
+
+
+@pytest.mark.parametrize("cls", [FTSMC, RGFTSMC, NFTSMC, RBFSMC])
+def test_sync_makes_the_flight_state_readable_and_reset_clears_it(cls):
+    """After a flight, ``sync()`` (which the simulation calls on both backends) writes the
+    kernel state into the public attributes: each channel's last surface ``s`` (= telemetry
+    0–5), NFTSMC's ESO estimates (z3 = telemetry 6–11), RBF-SMC's weights (f̂ = Wᵀh = telemetry
+    6–11); ``reset()`` returns all of it to the fresh state."""
+    P = make_params("pixhawk")
+    c = cls(ctx_for(P), RG_PIXHAWK) if cls is RGFTSMC else cls(ctx_for(P))
+    log = fly(c, P, 0.3)
+    c.sync()
+    tel = log["tel"][-1]
+    assert [ch.s for ch in c.channels] == tel[:6].tolist() and np.abs(tel[:6]).max() > 1e-3
+    np.testing.assert_array_equal(c.desired_rpy, log["rpy_d"][-1])
+    if cls is NFTSMC:
+        assert all(o.started for o in c.eso)
+        assert [o.z3 for o in c.eso] == tel[6:12].tolist()
+        assert c.eso[0].z1 != 0.0  # x started at 0 and moved toward 1 m
+    if cls is RBFSMC:
+        fhat = [sum(w * h for w, h in zip(n.w, n.h, strict=True)) for n in c.nets]
+        assert np.abs(fhat).max() > 0.0 and any(any(n.w) for n in c.nets)
+    c.reset()
+    assert all(ch.s == 0.0 for ch in c.channels) and not c.telemetry.any()
+    if cls is NFTSMC:
+        assert not any(o.started or o.z1 or o.z2 or o.z3 for o in c.eso)
+    if cls is RBFSMC:
+        assert not any(any(n.w) or any(n.h) for n in c.nets)
+
+
+def test_a_kernel_controller_and_its_law_module():
+    """Each controller is the law of its own module (no twin to keep equal): the compiled
+    callback is handed that module, and ``compute`` runs that module's ``step``."""
+    from uav_mj.control.kernel import kernel_module
+
+    P = make_params("wrench")
+    for cls in (FTSMC, RGFTSMC, NFTSMC, RBFSMC):
+        c = cls(ctx_for(P))
+        mod = kernel_module(c)
+        assert mod.__name__ == cls.__module__ and c._step is mod.step

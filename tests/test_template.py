@@ -84,26 +84,40 @@ def test_a_class_that_overrides_compute_of_a_kernel_law_is_refused(tmp_path, mon
         sys.modules.pop("my_override", None)
 
 
-def test_a_copied_python_class_keeping_a_twins_kernel_line_is_refused(tmp_path, monkeypatch):
-    """The reported failure: a copy of a class with a compiled twin keeps its kernel line; the
-    compiled path must not fly the twin's law in place of the copy's compute."""
-    text = (ROOT / "controllers" / "pid.py").read_text()
-    assert 'kernel = "controllers.compiled.pid"' in text
-    (tmp_path / "my_pid.py").write_text(text)
+def test_a_python_class_naming_another_laws_kernel_flies_its_own_compute(tmp_path, monkeypatch):
+    """The reported failure: a researcher's class keeps a ``kernel`` line copied from another
+    controller; the compiled path must not fly that law in place of the class's compute."""
+    (tmp_path / "my_pd.py").write_text(
+        "import numpy as np\n"
+        "from controllers.template import TemplateGains\n"
+        "class MyPD:\n"
+        "    name = 'my_pd'\n"
+        "    output = 'wrench'\n"
+        "    kernel = 'controllers.template'  # copied by mistake\n"
+        "    Gains = TemplateGains\n"
+        "    telemetry_names = ()\n"
+        "    def __init__(self, ctx, gains):\n"
+        "        self.telemetry = np.zeros(0)\n"
+        "        self.desired_rpy = np.zeros(3)\n"
+        "    def reset(self):\n"
+        "        pass\n"
+        "    def compute(self, t, meas, ref, diag):\n"
+        "        return np.zeros(4)  # this law: no thrust at all\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     try:
-        for backend in ("auto", "compiled"):
-            sc = make_scenario("pixhawk_quad", controller={"name": "my_pid:CascadedPID"},
-                               sim={"duration_s": 0.2, "backend": backend})
-            if backend == "compiled":
-                with pytest.raises(ConfigError, match=r"controllers\.pid:CascadedPID"):
-                    Simulation(sc)
-            else:
-                with pytest.warns(RuntimeWarning, match="not of this class"):
-                    sim = Simulation(sc)
-                assert sim.backend == "python"
+        sc = make_scenario("pixhawk_quad", controller={"name": "my_pd:MyPD"},
+                           sim={"duration_s": 0.5, "backend": "compiled"})
+        with pytest.raises(ConfigError, match=r"my_pd:MyPD names the kernel"):
+            Simulation(sc)
+        sc = make_scenario("pixhawk_quad", controller={"name": "my_pd:MyPD"},
+                           sim={"duration_s": 0.5, "backend": "auto"})
+        with pytest.warns(RuntimeWarning, match="not of this class"):
+            sim = Simulation(sc)
+        assert sim.backend == "python"
+        res = sim.run()
+        assert np.all(res.trace["wrench_cmd"] == 0.0)  # its own law flew, not the template's
     finally:
-        sys.modules.pop("my_pid", None)
+        sys.modules.pop("my_pd", None)
 
 
 def test_unknown_or_malformed_names_say_what_is_accepted():

@@ -8,7 +8,8 @@ a known actuator bias. On saturation it gives up yaw first (the weakest axis of 
 then clips: roll, pitch and thrust keep priority.
 
 It can take actuators out (``remove``) and drop a wrench axis (``drop_axis``), which seed 001's
-reconfiguration needs; ``controllers/reconfig.py`` builds the paper's full logic on top.
+reconfiguration needs; the paper's full logic is the backstepping SMC's own allocation
+(``controllers/backstepping.py``, with ``controllers/reconfig.py`` its Python handle).
 """
 
 from __future__ import annotations

@@ -58,8 +58,10 @@ from uav_mj._native import (
 )
 from uav_mj.control import layout as lay
 from uav_mj.control.kernel import KernelMismatchError, kernel_module
+from uav_mj.divergence import BAD_WARNINGS, VEL_LIMIT
 from uav_mj.errors import ConfigError
-from uav_mj.profiles import Constant, Ramp, Sine, Step
+from uav_mj.faults import apply_rows
+from uav_mj.profiles import ROW_N, value_at
 
 # ------------------------------------------------------------------------------------------
 # Slot: float64 arrays, by index (address at 2 i, length at 2 i + 1)
@@ -98,10 +100,6 @@ KNOW = {"none": 0, "oracle": 1, "bounds": 2, "estimated": 3}
 # divergence codes → messages (the Python path's wording)
 FLAG_COMMAND, FLAG_WARNING, FLAG_NAN_VEL, FLAG_VEL_LIMIT = 1, 2, 3, 4
 
-# profile rows: [owner, type/kind, pkind, t0, t1, value, duration, amplitude, freq, phase, offset]
-ROW_N = 11
-PKIND = {Constant: 0, Step: 1, Ramp: 2, Sine: 3}
-FAULT_TYPE = {"loss": 0, "bias": 1, "failure": 2}
 DIST_KIND = {"force": 0, "accel": 1, "torque": 2, "ang_accel": 3}
 REF_KIND = {"hover": 0, "step": 1, "helix": 2, "waypoints": 3}
 
@@ -134,57 +132,13 @@ def _i(s, i):
 
 
 @njit(cache=True)
-def _profile(r, o, t):
-    """uav_mj.profiles: Constant/Step/Ramp/Sine ``__call__`` of the row at offset ``o``."""
-    kind = r[o + 2]
-    t0 = r[o + 3]
-    t1 = r[o + 4]
-    if kind <= 1.0:
-        return r[o + 5] if t0 <= t < t1 else 0.0
-    if t < t0 or t >= t1:
-        return 0.0
-    if kind == 2.0:
-        x = (t - t0) / r[o + 6]
-        return r[o + 5] * (x if x < 1.0 else 1.0)
-    return r[o + 10] + r[o + 7] * math.sin(2.0 * math.pi * r[o + 8] * t + r[o + 9])
-
-
-@njit(cache=True)
 def _faults(s, cfg, t):
-    """FaultLayer.apply."""
+    """FaultLayer.apply: the same function on the same arrays."""
     nf = cfg[C_NF]
     if nf == 0:
         return
-    nu = cfg[C_NU]
-    rows = _f(s, FROWS)
-    gain = _f(s, FGAIN)
-    bias = _f(s, FBIAS)
-    failed = _f(s, FFAILED)
-    nom = _f(s, FNOM)  # g0 (nu), b0 (nu), affected flags (nu)
-    for i in range(nu):
-        if nom[2 * nu + i] != 0.0:
-            gain[i] = 1.0
-            bias[i] = 0.0
-            failed[i] = 0.0
-    for k in range(nf):
-        o = k * ROW_N
-        i = int(rows[o])
-        typ = rows[o + 1]
-        if typ == 0.0:
-            gain[i] *= 1.0 - _profile(rows, o, t)
-        elif typ == 1.0:
-            bias[i] += _profile(rows, o, t)
-        elif t >= rows[o + 3] and t < rows[o + 4]:
-            failed[i] = 1.0
-    gp = _f(s, GAINPRM)
-    bp = _f(s, BIASPRM)
-    for i in range(nu):
-        if nom[2 * nu + i] != 0.0:
-            if failed[i] != 0.0:
-                gain[i] = 0.0
-                bias[i] = 0.0
-            gp[i * 10] = nom[i] * gain[i]
-            bp[i * 10] = nom[nu + i] + bias[i]
+    apply_rows(_f(s, FROWS), nf, _f(s, FNOM), _f(s, FGAIN), _f(s, FBIAS), _f(s, FFAILED),
+               _f(s, GAINPRM), _f(s, BIASPRM), t)
 
 
 @njit(cache=True)
@@ -206,7 +160,7 @@ def _environment(s, cfg, ist, t):
         rows = _f(s, DROWS)
         for k in range(nd):
             o = k * ROW_N
-            v = _profile(rows, o, t)
+            v = value_at(rows, o, t)
             if v == 0.0:
                 continue
             kind = rows[o + 1]
@@ -310,7 +264,7 @@ def _channel_disturbance(s, cfg, t, out, o):
     e = _f(s, ENVP)
     for k in range(nd):
         r = k * ROW_N
-        v = _profile(rows, r, t)
+        v = value_at(rows, r, t)
         kind = rows[r + 1]
         a = int(rows[r])
         if kind == 1.0 and a == 2:
@@ -699,8 +653,8 @@ def _record(s, cfg, ist, t, wrench, w_off):
         tv[6 * j + c] = qv[c]
     m = _f(s, MEAS)
     tm = _f(s, T_MEAS)
-    for c in range(19):
-        tm[19 * j + c] = m[c]
+    for c in range(lay.MEAS_N):
+        tm[lay.MEAS_N * j + c] = m[c]
     ref = _f(s, REF)
     trp = _f(s, T_REFPOS)
     trv = _f(s, T_REFVEL)
@@ -887,13 +841,47 @@ def callback_cache_dir() -> Path:
     return Path(base) / "uav_mj" / "callbacks"
 
 
+_NOT_HASHED = {"numpy", "numba", "llvmlite", "mujoco", "scipy"}  # their versions are hashed
+
+
+def _linked_files(modules: list[Any]) -> set[Path]:
+    """Source files of ``modules`` and of every module their globals reach (imported modules,
+    njit functions, classes, constants' modules), recursively; the standard library and the
+    numeric packages (whose versions are hashed instead) are left out."""
+    import sysconfig
+    import types as pytypes
+
+    stdlib = {Path(sysconfig.get_paths()[k]).resolve() for k in ("stdlib", "platstdlib")}
+    seen: dict[str, Path] = {}
+    todo = [m for m in modules if m is not None]
+    while todo:
+        mod = todo.pop()
+        name = getattr(mod, "__name__", "")
+        f = getattr(mod, "__file__", None)
+        if name in seen or not f or name.partition(".")[0] in _NOT_HASHED:
+            continue
+        path = Path(f).resolve()
+        if any(root in path.parents for root in stdlib) and "site-packages" not in path.parts:
+            continue
+        seen[name] = path
+        for v in vars(mod).values():
+            if isinstance(v, pytypes.ModuleType):
+                todo.append(v)
+                continue
+            owner = getattr(getattr(v, "py_func", v), "__module__", None)
+            if isinstance(owner, str) and owner in sys.modules and owner not in seen:
+                todo.append(sys.modules[owner])
+    return set(seen.values())
+
+
 def _sources_digest(modules: list[Any]) -> str:
     """Hash of everything a cached callback's machine code depends on.
 
     numba's cache notices changes to a function's own file only; the callback links the
-    compiled path, the kernels and their helpers, so their sources (and the versions of numba,
-    MuJoCo and Python) name the generated file: any change gives a new file and a fresh
-    compile.
+    compiled path, the kernels and whatever they call, so the source of every module they reach
+    (:func:`_linked_files`: a researcher's kernel anywhere on ``sys.path`` and its helpers too)
+    and the versions of numba, MuJoCo and Python name the generated file: any change gives a
+    new file and a fresh compile.
     """
     import hashlib
 
@@ -901,15 +889,7 @@ def _sources_digest(modules: list[Any]) -> str:
 
     h = hashlib.sha256()
     h.update(f"{numba.__version__} {mujoco.__version__} {sys.version}".encode())
-    here = Path(__file__).resolve().parent
-    files = {here / "fastpath.py", here / "_native.py"}
-    root = here.parent / "controllers"
-    files |= set((root / "compiled").glob("*.py")) | set((root / "observers").glob("*.py"))
-    for mod in modules:
-        f = getattr(mod, "__file__", None)
-        if f:
-            files.add(Path(f).resolve())
-    for f in sorted(files):
+    for f in sorted(_linked_files([sys.modules[__name__], *modules])):
         if f.exists():
             h.update(str(f).encode())
             h.update(f.read_bytes())
@@ -1016,18 +996,6 @@ def unavailable_reason(sim: Any) -> str | None:
     return None
 
 
-def _profile_row(owner: float, typ: float, p: Any) -> list[float]:
-    kind = PKIND[type(p)]
-    row = [owner, typ, float(kind), p.t0, p.t1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-    if isinstance(p, Constant | Step):
-        row[5] = p.value
-    elif isinstance(p, Ramp):
-        row[5], row[6] = p.value, p.duration
-    elif isinstance(p, Sine):
-        row[7], row[8], row[9], row[10] = p.amplitude, p.frequency_hz, p.phase_rad, p.offset
-    return row
-
-
 def _f64(n: int | tuple[int, ...]) -> np.ndarray:
     return np.zeros(n, dtype=np.float64)
 
@@ -1065,17 +1033,11 @@ class CompiledFlight:
 
         # --- faults
         fl = sim.faults
-        rows = [_profile_row(float(i), float(FAULT_TYPE[f.type]), f.profile)
-                for f, i in zip(fl.faults, fl._idx, strict=True)]
-        self.frows = np.array(rows, dtype=float).ravel() if rows else _f64(ROW_N)
-        self.ffailed = _f64(nu)
-        aff = np.zeros(nu)
-        aff[fl._affected] = 1.0
-        self.fnom = np.concatenate([fl._g0, fl._b0, aff]).astype(float)
+        self.frows, self.ffailed, self.fnom = fl.rows, fl.failed, fl.nom
         # --- environment
         env = sim.env
-        drows = [_profile_row(float({"x": 0, "y": 1, "z": 2}[s_.axis]),
-                              float(DIST_KIND[s_.kind]), s_.profile) for s_ in env.dist]
+        drows = [s_.profile.row(float({"x": 0, "y": 1, "z": 2}[s_.axis]),
+                                float(DIST_KIND[s_.kind])) for s_ in env.dist]
         self.drows = np.array(drows, dtype=float).ravel() if drows else _f64(ROW_N)
         self.envp = np.array([env.mass, *env.I, *env.D_lin, *env.D_quad, *env.D_ang, env._a,
                               env._b, *env.wind.mean_w], dtype=float)
@@ -1381,7 +1343,6 @@ class CompiledFlight:
         sim.trace.n = int(self.ist[I_J])
         sim._step = int(self.ist[I_K])
         sim._j = int(self.ist[I_J])
-        sim.faults.failed[:] = self.ffailed != 0.0
         if hasattr(self.ctrl_mod, "unpack"):
             # the kernel's state back into the Python controller (events, allocator mode, ...)
             self.ctrl_mod.unpack(sim.controller, self.cS, self.out)
@@ -1438,12 +1399,8 @@ def _check_final(s):
 
 
 def _bad_warnings() -> list[int]:
-    from uav_mj.simulation import _BAD_WARNINGS
-
-    return [int(w) for w in _BAD_WARNINGS]
+    return [int(w) for w in BAD_WARNINGS]
 
 
 def _vel_limit() -> float:
-    from uav_mj.simulation import _VEL_LIMIT
-
-    return float(_VEL_LIMIT)
+    return float(VEL_LIMIT)

@@ -25,7 +25,9 @@ from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
 
+from uav_mj.campaign.journal import MANIFEST, _atomic_path, _atomic_write, read_table
 from uav_mj.errors import ConfigError
+from uav_mj.faults import FAULT_KINDS
 
 _Z95 = 1.959963984540054  # two-sided 95 % normal quantile (Wilson interval)
 
@@ -259,11 +261,11 @@ class _Report:
             self.md += ["_Skipped: no faulty flights in the table._", ""]
             return
         types = [
-            t for t in ("loss", "bias", "failure") if any(r["fault_type"] == t for r in faulty)
+            t for t in FAULT_KINDS if any(r["fault_type"] == t for r in faulty)
         ]
         fig = _figure(4.2 * len(types), 3.6)
         axs = fig.subplots(1, len(types), squeeze=False)[0]
-        units = {"loss": "loss ρ", "bias": "bias, N (N·m)", "failure": "variant"}
+        units = {k.name: k.severity_label for k in FAULT_KINDS.values()}
         labels = [v for v in self.variants if any(r.get("variant") == v for r in faulty)]
         for ax, ft in zip(axs, types, strict=True):
             rs = [r for r in faulty if r["fault_type"] == ft]
@@ -533,8 +535,6 @@ class _Report:
 
     # -----------------------------------------------------------------------------------------
     def save(self, fig: Any, name: str, caption: str) -> None:
-        from uav_mj.campaign import _atomic_path
-
         # written beside and renamed: a crash never leaves a half figure (the temporary name
         # ends in .tmp, so matplotlib is told the format)
         with _atomic_path(self.out / name) as tmp:
@@ -557,8 +557,6 @@ class _Report:
             self.detection()
             self.isolation()
             self.failures()
-        from uav_mj.campaign import _atomic_write
-
         path = self.out / "report.md"
         _atomic_write(path, "\n".join(self.md).rstrip() + "\n")  # whole or the previous one
         return path
@@ -566,8 +564,6 @@ class _Report:
 
 def write_report(campaign_dir: str | Path) -> Path:
     """Write ``report.md`` and its figures into ``campaign_dir``; returns the markdown path."""
-    from uav_mj.campaign import MANIFEST, read_table
-
     out = Path(campaign_dir)
     if not out.is_dir():
         raise ConfigError(f"campaign folder not found: {out}")

@@ -19,7 +19,7 @@ from uav_mj.config import bare_message as bare
 from uav_mj.config import convert, parse, read_toml, rng, to_dict
 from uav_mj.environment import DisturbanceSpec, WindSpec
 from uav_mj.errors import ConfigError
-from uav_mj.faults import FaultSpec
+from uav_mj.faults import FaultSpec, FaultType
 from uav_mj.paths import AIRFRAMES
 from uav_mj.profiles import parse_profile
 from uav_mj.references import ReferenceSpec
@@ -134,7 +134,7 @@ def _parse_faults(raw: Any, source: str | None) -> tuple[FaultSpec, ...]:
             if req not in item:
                 raise ConfigError("missing required key", source=source, key=f"{key}.{req}")
         actuator = convert(str, item["actuator"], f"{key}.actuator", source)
-        ftype = convert(Literal["loss", "bias", "failure"], item["type"], f"{key}.type", source)
+        ftype = convert(FaultType, item["type"], f"{key}.type", source)
         if ftype == "failure":
             if "profile" in item:
                 prof = parse_profile(item["profile"], source=source, key=f"{key}.profile")

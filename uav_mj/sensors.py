@@ -30,19 +30,14 @@ import mujoco
 import numpy as np
 
 from uav_mj.config import rng
+from uav_mj.control.layout import M_QUAT, MEAS_N, MEAS_SLICES
 from uav_mj.errors import ConfigError
 from uav_mj.rotations import quat_to_rpy
 from uav_mj.types import Measurement
 
-#: Slices of :attr:`SensorSuite.buffer` → the Measurement fields / trace ``meas_*`` arrays.
-MEAS_LAYOUT = {
-    "meas_omega_b": slice(0, 3),
-    "meas_acc_b": slice(3, 6),
-    "meas_pos_w": slice(6, 9),
-    "meas_vel_w": slice(9, 12),
-    "meas_quat_wxyz": slice(12, 16),
-    "meas_euler_rpy": slice(16, 19),
-}
+#: Slices of :attr:`SensorSuite.buffer` → the trace's ``meas_*`` arrays (the order of
+#: :data:`uav_mj.control.layout.MEAS_FIELDS`).
+MEAS_LAYOUT = {f"meas_{name}": sl for name, sl in MEAS_SLICES.items()}
 
 #: The realistic sensor set of the shipped scenarios (README "Scenario format"): a Pixhawk
 #: MPU-6000-class IMU and indoor motion capture at 100 Hz, as a ``[sensors]`` table.
@@ -127,16 +122,14 @@ class SensorSuite:
         self.noisy = any(any(v) for v in self._std.values())
         # One buffer holds every held (sampled) value; the Measurement's arrays are views of
         # it, so a read writes each number once and the controller reads it in place.
-        # Layout: gyro 0:3, accelerometer 3:6, position 6:9, velocity 9:12, quat 12:16,
-        # euler 16:19. Noise rows have 15 columns: the 12 vector values, then 3 for attitude.
+        # Layout: MEAS_FIELDS (gyro, accelerometer, position, velocity, quat, euler); the read
+        # below relies on the four vector sensors coming first, in that order. Noise rows have
+        # 15 columns: the 12 vector values, then 3 for attitude.
         self._vec = ("gyro", "accelerometer", "position", "velocity")
-        self._buf = np.zeros(19)
-        self._buf[12] = 1.0
+        self._buf = np.zeros(MEAS_N)
+        self._buf[M_QUAT] = 1.0
         b = self._buf
-        self.meas = Measurement(
-            omega_b=b[0:3], acc_b=b[3:6], pos_w=b[6:9], vel_w=b[9:12], quat_wxyz=b[12:16],
-            euler_rpy=b[16:19],
-        )
+        self.meas = Measurement(**{name: b[sl] for name, sl in MEAS_SLICES.items()})
         self._idx = np.array([self._adr[k] + i for k in self._vec for i in range(3)])
         self._qadr = self._adr["attitude"]
         self._bias12 = np.array([v for k in self._vec for v in self._bias[k]], dtype=float)
@@ -209,6 +202,6 @@ class SensorSuite:
                         w * ey - x * ez + y * ew + z * ex,
                         w * ez + x * ey - y * ex + z * ew,
                     )
-            buf[12:19] = (w, x, y, z, *quat_to_rpy((w, x, y, z)))
+            buf[M_QUAT:MEAS_N] = (w, x, y, z, *quat_to_rpy((w, x, y, z)))
         self.meas.t = t
         return self.meas

@@ -44,6 +44,7 @@ from uav_mj.allocation import PseudoInverseAllocator
 from uav_mj.config import located, parse, to_dict
 from uav_mj.control.controller import ControllerContext
 from uav_mj.control.registry import controller_class, observer_class
+from uav_mj.divergence import BAD_WARNINGS, VEL_LIMIT
 from uav_mj.environment import Environment
 from uav_mj.errors import ConfigError, DivergenceError
 from uav_mj.faults import FaultLayer
@@ -56,16 +57,10 @@ from uav_mj.sensors import SensorSuite
 from uav_mj.trace import Trace
 from uav_mj.types import Diagnosis, FaultBounds, ReferenceSample
 
-_BAD_WARNINGS = (
-    mujoco.mjtWarning.mjWARN_BADQPOS,
-    mujoco.mjtWarning.mjWARN_BADQVEL,
-    mujoco.mjtWarning.mjWARN_BADQACC,
-    mujoco.mjtWarning.mjWARN_BADCTRL,
-)
+_BAD_WARNINGS = BAD_WARNINGS
 _BAD_LO = min(int(w) for w in _BAD_WARNINGS)
 _BAD_HI = max(int(w) for w in _BAD_WARNINGS) + 1
-#: |qvel| beyond this (m/s or rad/s) is a numerical blow-up, not a flight.
-_VEL_LIMIT = 1.0e4
+_VEL_LIMIT = VEL_LIMIT
 
 
 @dataclass

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from uav_mj.control.layout import MEAS_FIELDS, MEAS_N
 from uav_mj.rotations import quat_to_rpy_array
 
 
@@ -31,11 +32,7 @@ def schema(nu: int, n_tel: int, n_obs_tel: int) -> dict[str, tuple[tuple[int, ..
         "fault_gain": ((nu,), "truth: effectiveness 1 − ρ"),
         "fault_bias": ((nu,), "truth: actuator bias f (N or N·m)"),
         "wind_w": ((3,), "truth: wind velocity, world, m/s"),
-        "meas_pos_w": ((3,), "measured position (motion capture), m"),
-        "meas_vel_w": ((3,), "measured velocity, m/s"),
-        "meas_euler_rpy": ((3,), "measured attitude, rad"),
-        "meas_omega_b": ((3,), "gyro, rad/s"),
-        "meas_acc_b": ((3,), "accelerometer (specific force), m/s²"),
+        **{f"meas_{name}": ((n, ), f"measured {what}") for name, n, what in MEAS_FIELDS},
         "ctrl_telemetry": ((n_tel,), "controller telemetry (names in ctrl_telemetry_names)"),
         "est_gain": ((nu,), "observer bank: estimated effectiveness 1 − β̂ (NaN: no bank)"),
         "fault_class": ((nu,), "observer bank: 0 healthy, 1 gain fault, 2 failure (−1: no bank)"),
@@ -54,7 +51,7 @@ class Trace:
             self.arrays[name] = np.zeros((n_max, *shape), dtype=dtype)
         # packed per-step blocks (one copy each), unpacked by finalize
         self.arrays["_qvel"] = np.zeros((n_max, 6))
-        self.arrays["_meas"] = np.zeros((n_max, 19))
+        self.arrays["_meas"] = np.zeros((n_max, MEAS_N))
         self.arrays["est_gain"][:] = np.nan
         self.arrays["fault_class"][:] = -1
         self.names: dict[str, list[str]] = {}

@@ -4,8 +4,9 @@ for bit: ``min``/``max`` (the second argument only when strictly smaller/larger)
 ``hypot`` (numba's ``math.hypot`` calls libm, which differs in the last bit for ≈ 0.6 % of
 inputs). Python 3.12 rewrote ``vector_norm``; on 3.12+ the kernels still agree to 1e-15.
 
-Shared by the PID and backstepping kernels. numba's cache does not track this file for its
-callers: after editing it, delete ``controllers/compiled/__pycache__/*.nbi, *.nbc``.
+Shared by the PID and backstepping laws (``controllers/pid.py``, ``controllers/backstepping.py``).
+numba's cache does not track this file for its callers: after editing it, delete
+``controllers/__pycache__/*.nbi, *.nbc``.
 """
 
 from __future__ import annotations

@@ -98,6 +98,22 @@ class KernelController:
         if unpack is not None and hasattr(self, "_S"):
             unpack(self, self._S, self._out)
 
+    def adopt(self, S: np.ndarray, out: np.ndarray | None = None) -> None:
+        """Make a kernel state flown elsewhere (the compiled callback's ``S`` and ``out``) this
+        object's own, for a module's ``unpack``: what reads the state is then current, and
+        :meth:`compute` continues that flight."""
+        if not hasattr(self, "_step"):
+            self._bind()
+        if S is not self._S:
+            self._S[:] = S
+        if out is not None:
+            if out is not self._out:
+                self._out[:] = out
+            self.desired_rpy[:] = out[lay.O_RPY:lay.O_RPY + 3]
+            n_tel = len(self.telemetry)
+            if n_tel:
+                self.telemetry[:] = out[lay.O_TEL:lay.O_TEL + n_tel]
+
     def compute(
         self, t: float, meas: Measurement, ref: ReferenceSample, diag: Diagnosis | None
     ) -> np.ndarray:
@@ -106,12 +122,8 @@ class KernelController:
         if not hasattr(self, "_step"):
             self._bind()
         m = self._meas
-        m[lay.M_OMEGA:lay.M_OMEGA + 3] = meas.omega_b
-        m[lay.M_ACC:lay.M_ACC + 3] = meas.acc_b
-        m[lay.M_POS:lay.M_POS + 3] = meas.pos_w
-        m[lay.M_VEL:lay.M_VEL + 3] = meas.vel_w
-        m[lay.M_QUAT:lay.M_QUAT + 4] = meas.quat_wxyz
-        m[lay.M_EULER:lay.M_EULER + 3] = meas.euler_rpy
+        for name, sl in lay.MEAS_SLICES.items():
+            m[sl] = getattr(meas, name)
         r = self._ref
         r[lay.R_POS:lay.R_POS + 3] = ref.pos_w
         r[lay.R_VEL:lay.R_VEL + 3] = ref.vel_w

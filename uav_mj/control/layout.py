@@ -14,14 +14,34 @@ from __future__ import annotations
 #: Largest actuator count a kernel must handle (the hex has 6).
 NU_MAX = 8
 
-# --- meas (19): the sensor buffer, = uav_mj.sensors.MEAS_LAYOUT
-M_OMEGA = 0  # gyro, body rad/s (3)
-M_ACC = 3  # accelerometer, body m/s² (3)
-M_POS = 6  # position, world m (3)
-M_VEL = 9  # velocity, world m/s (3)
-M_QUAT = 12  # attitude quaternion w, x, y, z (4)
-M_EULER = 16  # roll, pitch, yaw, rad (3)
-MEAS_N = 19
+# --- meas: the sensor buffer
+#: The measurement, declared once: (``Measurement`` field, size, what it is). The offsets
+#: below, the sensor buffer and its ``Measurement`` views (:mod:`uav_mj.sensors`), the trace's
+#: ``meas_*`` arrays (:mod:`uav_mj.trace`) and every law's reads follow this order.
+MEAS_FIELDS: tuple[tuple[str, int, str], ...] = (
+    ("omega_b", 3, "gyro: body angular rate, rad/s"),
+    ("acc_b", 3, "accelerometer: specific force, body, m/s²"),
+    ("pos_w", 3, "position (motion capture), world, m"),
+    ("vel_w", 3, "velocity (motion capture), world, m/s"),
+    ("quat_wxyz", 4, "attitude estimate, body→world, scalar first"),
+    ("euler_rpy", 3, "attitude estimate as ZYX Euler angles (roll, pitch, yaw), rad"),
+)
+_o = [0]
+for _name, _n, _ in MEAS_FIELDS:
+    _o.append(_o[-1] + _n)
+#: field → slice of the sensor buffer
+MEAS_SLICES: dict[str, slice] = {
+    f[0]: slice(a, b) for f, a, b in zip(MEAS_FIELDS, _o, _o[1:], strict=False)
+}
+# the offsets the laws read (numba freezes module-level ints at compile time)
+M_OMEGA = MEAS_SLICES["omega_b"].start
+M_ACC = MEAS_SLICES["acc_b"].start
+M_POS = MEAS_SLICES["pos_w"].start
+M_VEL = MEAS_SLICES["vel_w"].start
+M_QUAT = MEAS_SLICES["quat_wxyz"].start
+M_EULER = MEAS_SLICES["euler_rpy"].start
+MEAS_N = _o[-1]
+del _o, _name, _n
 
 # --- ref (12): a ReferenceSample
 R_POS = 0  # (3)

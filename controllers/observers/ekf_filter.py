@@ -1,140 +1,55 @@
-"""Compiled (numba) kernels of the EKF fault-observer bank (issue 8, performance).
+"""The EKF predict/update of every filter of the bank, and the bank's small per-step helpers.
 
-:func:`filter_step6` is :meth:`EKFBank._filter_step6 <controllers.observers.ekf_bank.EKFBank>`
-written as explicit loops over the ``nu`` filters and their small fixed-size matrices: the same
-mathematics (state prediction, covariance prediction with √S folded into Φ̄, the optional
-``q_thrust_rel`` term, the update with H = [I₆ 0], νᵀS⁻¹ν and ln|S|, the Joseph form, the
-symmetrisation, the every-8th-step divergence guards of ``_clamp_bank``), writing in place into
-the bank's arrays. The batched numpy path stays the reference and the fallback: these kernels
-exist only to remove the fixed cost of some forty small numpy calls per bank step.
+Called by the bank's one compiled step (:func:`controllers.observers.ekf_bank.step`, the law
+that flies on both callbacks); nothing here decides anything. The model and the equations are in
+the :mod:`controllers.observers.ekf_bank` docstring (seed 001 eqs. 5–18, SPEC §5);
+:func:`filter_step_into` is that filter written as explicit loops over the ``nu`` filters and
+their small fixed-size matrices, in place, allocation-free:
 
-What differs from the numpy path, and why results agree to ≈ 1e-13 rather than bit for bit:
+* the state prediction (seed 001 eqs. 5, 9, 10 with our motor-lag and drag model) and the
+  augmented Jacobian Φ̄_i (eqs. 13–15) with √S folded in, S Φ̄ P Φ̄ᵀ = (√S Φ̄) P (√S Φ̄)ᵀ (eq. 18);
+* the covariance prediction with the optional ``q_thrust_rel`` term Γ̄ Q_u Γ̄ᵀ (eq. 16);
+* the update with H = [I₆ 0] (eq. 17), νᵀS⁻¹ν and ln|S| for the decision, the Joseph form,
+  the symmetrisation, and the every-8th-step divergence guards.
+
+How it computes (fixed: the golden traces are bit for bit, so any change of order is a change of
+results):
 
 * the 6×6 innovation covariance S is factorised once by Cholesky, S = L Lᵀ (S is symmetric
   positive definite: R > 0); the gain rows K = P⁻Hᵀ L⁻ᵀ L⁻¹, S⁻¹ν, ln|S| = 2 ln Π L_jj and the
   Joseph term K S Kᵀ = (P⁻Hᵀ L⁻ᵀ)(P⁻Hᵀ L⁻ᵀ)ᵀ all come from it (divisions by L_jj as products
-  with 1/L_jj), where numpy inverts S by LU (``inv``), factorises it again for ``slogdet`` and
-  multiplies K S Kᵀ out;
-* every product numpy hands to ``matmul`` (C₆ base, ω G, Φ̄ P Φ̄ᵀ, Γ̄Γ̄ᵀ, the update products) is
-  summed here in a fixed order, where BLAS uses its own (fused multiply-adds included); the
-  structural zeros of Φ̄ (its a-columns, the a- and g-rows) are skipped, which drops exact
-  ``+ 0·x`` terms only;
-* every other expression is evaluated in the numpy path's order.
+  with 1/L_jj);
+* every sum is taken in a fixed order; the structural zeros of Φ̄ (its a-columns, the a- and
+  g-rows) are skipped, which drops exact ``+ 0·x`` terms only;
+* IEEE semantics (no fastmath: no reassociation, no FMA contraction), numpy's error model.
 
-:func:`decision_accumulate` is the part of :meth:`FaultDecision.update
-<controllers.observers.decision.FaultDecision.update>` that runs at every bank step (window
-buffer, running sum, window test, trusted estimates, forgotten deviance, the "nothing can change"
-fast paths); it is elementwise and bit for bit equal to numpy (its once-per-window exact re-sum
-reproduces numpy's pairwise summation). The rare class transitions stay in Python.
-:func:`drag_specific_force_into` and :func:`observable_into` are the two other per-step helpers
-(bit for bit equal to ``drag_specific_force`` and ``EKFBank._observable``).
+:func:`pairwise_sum_into` is numpy's pairwise summation (the decision re-sums its window with it
+once per window, so the running sum never drifts); :func:`drag_specific_force_into` and
+:func:`observable_into` are the drag specific force and the observability gate of one step.
 
-``available()`` says whether numba is importable. Without numba the functions below are plain
-(slow) Python with the same results, never used by the bank.
-
-Compilation: ``cache=True`` writes the machine code next to this file (``__pycache__``), so only
-the first run after an install or an edit pays the compile time (measured in
-``tests/test_ekf_kernel.py``).
+numba caching: ``cache=True`` writes the machine code next to this file (``__pycache__``); it
+does not notice edits to these functions from the functions that call them in ``ekf_bank``:
+after editing this file, delete the package's ``__pycache__/*.nbi, *.nbc``.
 """
 
 from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
-try:  # numba is a dependency; without it the bank falls back to its numpy path
-    import numba
-except ImportError:  # pragma: no cover - depends on the environment
-    numba = None
-
 __all__ = [
-    "available",
-    "bank_constants",
-    "decision_accumulate",
     "drag_specific_force_into",
-    "filter_step6",
     "filter_step_into",
     "filter_work_size",
     "observable_into",
-    "pairwise_sum",
     "pairwise_sum_into",
 ]
 
-#: decision_accumulate's return codes (a value ≥ 0 is the new ``isolated`` rotor).
-NO_CHANGE = -2
-TRANSITIONS = -3
-
-
-def available() -> bool:
-    """True when numba is importable (the compiled kernels can be used)."""
-    return numba is not None
-
-
-if numba is not None:
-    # IEEE semantics kept (no fastmath: no reassociation, no FMA contraction); numpy's error model
-    # (x/0 → inf, no ZeroDivisionError check); no GIL needed.
-    _njit = numba.njit(cache=True, error_model="numpy", nogil=True)
-else:  # pragma: no cover - depends on the environment
-
-    def _njit(fn):
-        return fn
-
-
-# ----------------------------------------------------------------------------------------------
-# The filter bank
-# ----------------------------------------------------------------------------------------------
-
-
-def bank_constants(bank) -> tuple:
-    """The constant trailing arguments of :func:`filter_step6` for an ``EKFBank``, in order."""
-    g = bank.gains
-    lo, hi = g.gain_bounds
-    return (bank._Cbase, bank._Gstack, bank._A0, bank._A0S, float(bank._sqS), bank._Qmat,
-            bank._Rmat, float(g.q_thrust_rel) ** 2, float(lo), float(hi), float(g.p_gain_max))
-
-
-@_njit
-def filter_step6(x, P, Phi, nis, nis_logdet, T6, base, z, a_drag, use_drag, clamp, Cbase,
-                 Gstack, A0, A0S, sqS, Qmat, Rmat, q2, gain_lo, gain_hi, p_gain_max):
-    """One predict/update of all ``nu`` filters, in place; ``EKFBank._filter_step6``'s maths.
-
-    Parameters (arrays float64, C-contiguous; ``nu`` filters)
-    ----------
-    x : (nu, 7)
-        States [p, q, r, a_x, a_y, a_z, g_i]; overwritten with the updated states.
-    P : (nu, 7, 7)
-        Covariances; overwritten with the updated (symmetrised) covariances.
-    Phi : (nu, 7, 7)
-        The bank's Φ̄ buffer (√S folded in); its non-structural entries are written, as the numpy
-        path does (the a-columns and the a-/g-rows' zeros are never touched).
-    nis, nis_logdet : (nu,)
-        Written: νᵀS⁻¹ν and νᵀS⁻¹ν + ln|S| of each filter.
-    T6 : (6, nu)
-        Lagged thrusts as ``MotorLag.advance6`` stacks them ([T̄ ×3; T⁺ ×3]).
-    base : (nu,)
-        Gains every other filter assumes for each rotor.
-    z : (6,)
-        Measurement [gyro; accelerometer].
-    a_drag : (3,), use_drag : bool
-        Drag specific force, added when ``use_drag``.
-    clamp : bool
-        Apply ``_clamp_bank`` (gain bounds, cap of the gain variance) after the update.
-    Cbase, Gstack, A0, A0S, sqS, Qmat, Rmat
-        The bank's constants ``_Cbase`` (6, nu), ``_Gstack`` (3, 27), ``_A0``, ``_A0S`` (3, 3),
-        ``_sqS``, ``_Qmat`` (7, 7), ``_Rmat`` (6, 6).
-    q2 : float
-        ``q_thrust_rel ** 2`` (the Γ̄ Q_u Γ̄ᵀ term is skipped when 0, as in numpy).
-    gain_lo, gain_hi, p_gain_max : float
-        ``gain_bounds`` and ``p_gain_max`` of the divergence guards.
-
-    The arguments from ``Cbase`` on are constant for a bank: build them once as a tuple
-    (:func:`bank_constants`) and pass ``*constants``.
-    """
-    nu = x.shape[0]
-    filter_step_into(x, P, Phi, True, nis, nis_logdet, T6[0], T6[3], base, z, a_drag, use_drag,
-                     clamp, Cbase, Gstack, A0, A0S, sqS, Qmat, Rmat, q2, gain_lo, gain_hi,
-                     p_gain_max, np.empty(filter_work_size(nu)))
+# IEEE semantics kept (no fastmath: no reassociation, no FMA contraction); numpy's error model
+# (x/0 → inf, no ZeroDivisionError check); no GIL needed.
+_njit = numba.njit(cache=True, error_model="numpy", nogil=True)
 
 
 @_njit
@@ -144,14 +59,40 @@ def filter_work_size(nu):
 
 
 @_njit
-def filter_step_into(x, P, Phi, write_phi, nis, nis_logdet, Tm, Tn, base, z, a_drag, use_drag,
-                     clamp, Cbase, Gstack, A0, A0S, sqS, Qmat, Rmat, q2, gain_lo, gain_hi,
-                     p_gain_max, work):
-    """:func:`filter_step6` with its work matrices in ``work`` (≥ :func:`filter_work_size`
-    floats, contents irrelevant) and the lagged thrusts as ``Tm`` (period mean, T6's first three
-    rows) and ``Tn`` (at the sample, its last three): allocation-free, so the compiled flight
-    path (``compiled_bank``) runs the very same code. ``Phi`` is written only when
-    ``write_phi``.
+def filter_step_into(x, P, nis, nis_logdet, Tm, Tn, base, z, a_drag, use_drag, clamp, Cbase,
+                     Gstack, A0, A0S, sqS, Qmat, Rmat, q2, gain_lo, gain_hi, p_gain_max, work):
+    """One predict/update of all ``nu`` filters, in place (seed 001 eq. 18; model: ekf_bank).
+
+    Parameters (arrays float64; ``nu`` filters)
+    ----------
+    x : (nu, 7)
+        States [p, q, r, a_x, a_y, a_z, g_i]; overwritten with the updated states.
+    P : (nu, 7, 7)
+        Covariances; overwritten with the updated (symmetrised) covariances.
+    nis, nis_logdet : (nu,)
+        Written: νᵀS⁻¹ν and νᵀS⁻¹ν + ln|S| of each filter.
+    Tm, Tn : (nu,)
+        Lagged thrusts: the period mean T̄ (drives ω⁺) and the value at the sample T⁺ (a⁺).
+    base : (nu,)
+        Gains every other filter assumes for each rotor (1 healthy, the trusted estimate of a
+        rotor declared faulty: the re-basing of the decision).
+    z : (6,)
+        Measurement [gyro; accelerometer].
+    a_drag : (3,), use_drag : bool
+        Drag specific force, added to the predicted a⁺ when ``use_drag``.
+    clamp : bool
+        Apply the divergence guards (gain bounds, cap of the gain variance) after the update.
+    Cbase, Gstack, A0, A0S, sqS, Qmat, Rmat
+        Constants of the bank (``ekf_bank.pack``): [dt J⁻¹B_τ; B_F/m] (6, nu); the map
+        ω ↦ [M(ω)dt, ½M(ω)dt, √S M(ω)dt] (3, 27), M(ω) = J⁻¹([Jω]× − [ω]×J); A0 = I − dt J⁻¹D_ω
+        and √S A0 (3, 3); √S; Q_x (7, 7); R (6, 6).
+    q2 : float
+        ``q_thrust_rel ** 2`` (the Γ̄ Q_u Γ̄ᵀ term is skipped when 0).
+    gain_lo, gain_hi, p_gain_max : float
+        ``gain_bounds`` and ``p_gain_max`` of the divergence guards.
+    work : (≥ filter_work_size(nu),)
+        Work space, contents irrelevant: the function allocates nothing, so the compiled
+        flight path can run it from a ``cfunc``.
     """
     nu = x.shape[0]
     o = 0
@@ -177,6 +118,8 @@ def filter_step_into(x, P, Phi, write_phi, nis, nis_logdet, Tm, Tn, base, z, a_d
     y = work[o + 388:o + 394]
     inn = work[o + 394:o + 400]
     # --- quantities shared by all filters ----------------------------------------------------
+    # C6[:, j] = d[ω⁺; a⁺]/dg_j for every rotor j (period-mean thrust for ω, end thrust for a);
+    # w0 = [dt·ω̇, a] with the assumed gains (base)
     for r in range(6):
         acc = 0.0
         for j in range(nu):
@@ -188,6 +131,8 @@ def filter_step_into(x, P, Phi, write_phi, nis, nis_logdet, Tm, Tn, base, z, a_d
         for r in range(3):
             w0[3 + r] += a_drag[r]
     if q2 > 0.0:
+        # Γ̄_i Γ̄_iᵀ = Σ_{j≠i} γ_j γ_jᵀ = (all columns) − (own column i), γ_j = C6[:, j] base_j
+        # (seed 001 eq. 16: Γ̄_i is Γ with column i zeroed; Γ's column j is ∂x⁺/∂ln T_j)
         for r in range(6):
             for j in range(nu):
                 gam[r, j] = C6[r, j] * base[j]
@@ -202,25 +147,20 @@ def filter_step_into(x, P, Phi, write_phi, nis, nis_logdet, Tm, Tn, base, z, a_d
         o0 = x[f, 0]
         o1 = x[f, 1]
         o2 = x[f, 2]
-        d = x[f, 6] - base[f]
+        d = x[f, 6] - base[f]  # the filter's own gain relative to what the others assume
         # --- state prediction ------------------------------------------------------------------
+        # ω⁺ = (A0 + ½ dt M(ω)) ω + inputs, since J⁻¹(ω × Jω) = −½ M(ω) ω; the rate Jacobian
+        # √S ∂ω⁺/∂ω = √S (A0 + dt M(ω)) (√S folded in)
         for r in range(3):
             for c in range(3):
                 k = 3 * r + c
                 m1 = o0 * Gstack[0, 9 + k] + o1 * Gstack[1, 9 + k] + o2 * Gstack[2, 9 + k]
                 m2 = o0 * Gstack[0, 18 + k] + o1 * Gstack[1, 18 + k] + o2 * Gstack[2, 18 + k]
                 Ah[r, c] = m1 + A0[r, c]
-                a = m2 + A0S[r, c]
-                A[r, c] = a
-                if write_phi:
-                    Phi[f, r, c] = a
+                A[r, c] = m2 + A0S[r, c]
+        # rotor i's input column moved into the state Jacobian (eqs. 13–15), √S folded in
         for r in range(6):
-            p_ = C6[r, f] * sqS
-            phi[r] = p_
-            if write_phi:
-                Phi[f, r, 6] = p_
-        if write_phi:
-            Phi[f, 6, 6] = sqS
+            phi[r] = C6[r, f] * sqS
         for r in range(6):
             xp[r] = C6[r, f] * d + w0[r]
         for r in range(3):
@@ -306,8 +246,11 @@ def filter_step_into(x, P, Phi, write_phi, nis, nis_logdet, Tm, Tn, base, z, a_d
             for k in range(6):
                 acc += K[r, k] * inn[k]
             x[f, r] = xp[r] + acc
-        # Joseph form expanded with H = [I6 0], as in the numpy path:
-        #   P⁺ = K S Kᵀ + P⁻ − K H P⁻ − (K H P⁻)ᵀ, symmetrised;  K S Kᵀ = (K L)(K L)ᵀ = V Vᵀ
+        # Joseph form (I − KH)P⁻(I − KH)ᵀ + KRKᵀ, expanded exactly (for any K) with H = [I6 0]:
+        #   P⁺ = K S Kᵀ + P⁻ − K H P⁻ − (K H P⁻)ᵀ,  K S Kᵀ = (K L)(K L)ᵀ = V Vᵀ, symmetrised.
+        # Joseph keeps P symmetric positive definite under round-off and for a non-optimal gain,
+        # where the short form (I − KH)P⁻ can lose definiteness (filterpy's choice too); the
+        # averaging of (r, s) and (s, r) removes the round-off asymmetry.
         for r in range(7):
             for s in range(7):
                 acc = 0.0
@@ -325,7 +268,11 @@ def filter_step_into(x, P, Phi, write_phi, nis, nis_logdet, Tm, Tn, base, z, a_d
                 P[f, r, s] = p_
                 P[f, s, r] = p_
 
-    # --- divergence guards (``_clamp_bank``) ---------------------------------------------------
+    # --- divergence guards (not part of the filter) ----------------------------------------------
+    # the gain state is clamped to gain_bounds, and a gain variance above p_gain_max scales the
+    # gain row and column of every filter's P so that P_gg = p_gain_max: a switched-off rotor is
+    # unobservable and S inflates its variance by S per step. The caller applies them every 8th
+    # step only, which is enough (S⁸ ≈ 1.37 for S = 1.04) and they are inactive in normal use.
     if clamp:
         over = False
         bad = False
@@ -338,7 +285,7 @@ def filter_step_into(x, P, Phi, write_phi, nis, nis_logdet, Tm, Tn, base, z, a_d
             x[f, 6] = g_
             p66 = P[f, 6, 6]
             if p66 != p66:
-                bad = True  # NaN: numpy's max is NaN and the cap is not applied
+                bad = True  # NaN anywhere: the cap is not applied (the flight diverges anyway)
             elif p66 > p_gain_max:
                 over = True
         if over and not bad:
@@ -391,23 +338,14 @@ def _pairwise_block(a, lo, n):
 
 
 @_njit
-def pairwise_sum(a, lo, n):
+def pairwise_sum_into(a, lo, n, st):
     """``a[lo:lo + n].sum()`` exactly as numpy computes it (pairwise: blocks of 8 within 128).
 
     numpy splits a longer run in two halves (the first a multiple of 8) recursively; the
-    recursion is unrolled with explicit stacks (numba's cache cannot reload recursive
-    functions), here allocated per call: :func:`pairwise_sum_into` takes them from the caller.
-    """
-    if n <= 128:
-        return _pairwise_block(a, lo, n)
-    return pairwise_sum_into(a, lo, n, np.empty(4 * 128))
-
-
-@_njit
-def pairwise_sum_into(a, lo, n, st):
-    """:func:`pairwise_sum` with its four stacks (start, length, combine flag, partial sums) in
-    the float64 array ``st``, ``4 · cap`` long; the recursion depth needs 1 + 2·depth ≤ 93
-    entries for any run below 2⁵³, so cap = 128 suffices. Allocation-free."""
+    recursion is unrolled with explicit stacks (numba's cache cannot reload recursive functions:
+    it once segfaulted), here four stacks (start, length, combine flag, partial sums) in the
+    float64 array ``st``, ``4 · cap`` long; the recursion depth needs 1 + 2·depth ≤ 93 entries
+    for any run below 2⁵³, so cap = 128 suffices. Allocation-free."""
     if n <= 128:
         return _pairwise_block(a, lo, n)
     cap = st.size // 4
@@ -445,74 +383,14 @@ def pairwise_sum_into(a, lo, n, st):
 
 
 @_njit
-def decision_accumulate(buf, win_sum, k, nis, nis_logdet, n_delta2, observable, use_observable,
-                        consistent, trusted, g_raw, dev, lam, dev_cap, n_faulty, n_pending,
-                        g_all_healthy, faulty, base, lo, hi):
-    """The every-step part of ``FaultDecision.update``, in place; returns what is left to do.
-
-    ``buf`` (nu, N) window buffer, ``win_sum`` (nu,) its running sum (``_sum``), ``k`` the samples
-    written before this one (``_k``, the caller increments it), ``n_delta2`` = N δ², ``dev`` the
-    forgotten deviance, ``lam``/``dev_cap`` its factor and cap; ``n_faulty``, ``n_pending``,
-    ``g_all_healthy``, ``faulty``, ``base``, ``lo``, ``hi`` as in the decision. Returns
-    ``NO_CHANGE`` (−2), ``TRANSITIONS`` (−3: call ``_transitions(t, 1 − trusted)``) or, when
-    several rotors are faulty and all stay in their classes, the new ``isolated`` (≥ 0).
-    """
-    nu, N = buf.shape
-    j = k % N
-    for i in range(nu):
-        s = win_sum[i] + nis[i]
-        s -= buf[i, j]
-        win_sum[i] = s
-        buf[i, j] = nis[i]
-    if k + 1 >= N:
-        if j == N - 1:  # exact re-sum once per window, numpy's summation order
-            for i in range(nu):
-                win_sum[i] = pairwise_sum(buf[i], 0, N)
-        for i in range(nu):
-            c = win_sum[i] < n_delta2
-            if use_observable:
-                c = c and observable[i]
-            consistent[i] = c
-            if c:
-                trusted[i] = g_raw[i]
-    for i in range(nu):
-        m = nis_logdet[i]
-        if m > dev_cap:  # np.minimum: a NaN stays NaN
-            m = dev_cap
-        dev[i] = dev[i] * lam + m
-
-    if n_faulty == 0 and n_pending == 0:
-        for i in range(nu):
-            if not trusted[i] > g_all_healthy:  # np.min(...) > g, NaN included
-                return TRANSITIONS
-        return NO_CHANGE
-    if n_faulty:
-        for i in range(nu):
-            if faulty[i]:
-                base[i] = trusted[i]
-    for i in range(nu):
-        beta = 1.0 - trusted[i]
-        if not (beta >= lo[i] and beta < hi[i]):
-            return TRANSITIONS
-    if n_pending != 0:
-        return TRANSITIONS
-    if n_faulty > 1:  # np.argmax(np.where(faulty, beta, -inf)): first maximum, NaN wins
-        best = 0
-        bmax = -np.inf
-        for i in range(nu):
-            b = 1.0 - trusted[i] if faulty[i] else -np.inf
-            if b != b:
-                return i
-            if b > bmax or i == 0:
-                bmax = b
-                best = i
-        return best
-    return NO_CHANGE
-
-
-@_njit
 def observable_into(t, T_next, thrust_min, excited_since, window, out):
-    """``EKFBank._observable`` in place: rotors excited for at least one window, into ``out``."""
+    """The observability gate: ``out[i]`` = rotor i excited for at least one ``window``.
+
+    Excited: its modelled thrust ``T_next[i]`` at least ``thrust_min[i]`` (``min_excitation`` ×
+    its hover thrust). ``excited_since`` (s, in place) is +inf while a rotor is below, the time
+    it came back above otherwise (−inf at reset: the lag state starts at the first command, in
+    steady state, so the rotor counts as excited from the start).
+    """
     for i in range(T_next.shape[0]):
         if T_next[i] < thrust_min[i]:
             excited_since[i] = np.inf
@@ -523,7 +401,13 @@ def observable_into(t, T_next, thrust_min, excited_since, window, out):
 
 @_njit
 def drag_specific_force_into(out, drag_lin, drag_quad, mass, vel_w, quat_wxyz):
-    """``drag_specific_force`` into ``out`` (3,): −(c_lin ⊙ v_b + c_quad ⊙ |v_b| ⊙ v_b) / m."""
+    """Aerodynamic drag seen by the accelerometer, m/s², body axes, into ``out`` (3,).
+
+    Convention assumed for ``params.drag_linear`` / ``drag_quadratic`` (per body axis; ours, the
+    model READMEs define the coefficients): ``F_b = −(c_lin ⊙ v_b + c_quad ⊙ |v_b| ⊙ v_b)``,
+    v_b = Rᵀ v_w the body-axis velocity (air at rest: the bank cannot see the wind, q_acc covers
+    it), R the body-to-world rotation of the unit quaternion ``quat_wxyz``.
+    """
     w = quat_wxyz[0]
     x = quat_wxyz[1]
     y = quat_wxyz[2]

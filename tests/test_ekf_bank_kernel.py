@@ -1,20 +1,16 @@
-"""The compiled observer-bank step equals ``EKFBank.step`` (controllers/observers/compiled_bank.py).
+"""The bank's law as arrays (controllers/observers/ekf_bank.py): pack, unpack, events, no
+allocation, and what a compiled flight leaves in ``sim.observer``.
 
-``compiled_bank.step`` is one whole ``EKFBank.step`` (motor lag, t_start logic, drag, filter,
-observability gate, decision, class changes and events, telemetry) as a numba function on flat
-arrays, for the compiled flight path. The Python bank stays the reference.
+``ekf_bank.step`` is the bank's law; ``EKFBank.step`` calls it on the bank's own arrays and the
+compiled flight path on its copies (``pack``), writing them back with ``unpack``. So there is no
+twin to compare: these tests check the arrays' bookkeeping and, on a real flight, facts of the
+law under several gains.
 
 Inputs come from an actual flight: ``scenarios/s001_flight.toml`` (tilted hex, wind, Pixhawk-class
 IMU noise, bank at 1 kHz with R from the sensors) shortened to 0.9 s, rotor 6 losing 40 % at 0.2 s
 and rotor 5 failing at 0.5 s, after which rotors 2 and 3 are commanded to zero (the observability
-gate). Its recorded measurements and commands are replayed through a Python bank, built the way
-``uav_mj/simulation.py`` builds it, and through the compiled step, side by side, with several
-gains. At every step the whole state (lag, filters, decision, window buffer: ``state_of``), the
-telemetry, the diagnosis and the events are compared. The compiled step evaluates the numba
-backend's expressions in its order, so the two agree bit for bit (observed difference 0, and
-asserted in ``test_bit_for_bit``); elsewhere the asserted bound is 1e-12 relative to
-max(1, |value|), and 1e-9 against the numpy backend (observed ≤ 8e-15 on x and P, 1.5e-11
-absolute on the accumulated log-likelihood telemetry, whose values reach ~1e3).
+gate). Its recorded measurements and commands are replayed through a bank built the way
+``uav_mj/simulation.py`` builds it.
 """
 
 from __future__ import annotations
@@ -31,7 +27,7 @@ pytest.importorskip("mujoco")
 
 from numba import njit
 
-from controllers.observers import compiled_bank as cb
+from controllers.observers import ekf_bank as cb
 from controllers.observers.ekf_bank import EKFBank, EKFBankGains
 from uav_mj.allocation import PseudoInverseAllocator
 from uav_mj.config import parse
@@ -46,10 +42,6 @@ REPO = Path(__file__).resolve().parent.parent
 FLIGHT = REPO / "scenarios" / "s001_flight.toml"
 FAULTS = ('faults=[{actuator="rotor6", type="loss", profile={kind="step", t0=0.2, value=0.4}}, '
           '{actuator="rotor5", type="failure", t0=0.5}]')
-TOL = 1e-12
-TOL_NUMPY = 1e-9
-#: largest difference seen per comparison (what the module docstring reports)
-MAX_DIFF: dict[str, float] = {}
 
 
 @dataclasses.dataclass
@@ -107,76 +99,42 @@ def flight() -> Inputs:
 
 
 # ------------------------------------------------------------------------------------------------
-# Comparison helpers
+# Helpers
 # ------------------------------------------------------------------------------------------------
 
 
-def _state_regions(P: np.ndarray, S: np.ndarray) -> np.ndarray:
-    """The state part of S: everything but the scratch and the event records."""
-    return np.concatenate([S[:cb.S_SCRATCH], S[int(P[cb.P_S_BUF]):]])
+def _state(P: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """The law's state in S: everything but the scratch, the event records and their counters
+    (a bank moves its records into ``events`` after every step)."""
+    st = np.concatenate([S[:cb.S_SCRATCH], S[int(P[cb.P_S_BUF]):]])
+    st[[cb.S_EV_N, cb.S_EV_LOST]] = 0.0
+    return st
 
 
-def _diff(a: np.ndarray, b: np.ndarray, tol: float, what: str, k: int) -> float:
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    same = (a == b) | (np.isnan(a) & np.isnan(b))  # ±inf (excited_since, bands) compare equal
-    with np.errstate(invalid="ignore"):
-        d = np.where(same, 0.0, np.abs(a - b))
-    bad = d > tol * np.maximum(1.0, np.where(np.isfinite(a), np.abs(a), 0.0))
-    assert not bad.any(), f"{what} differs at step {k}: max {d.max():.3g}"
-    dmax = float(d.max(initial=0.0))
-    MAX_DIFF[what] = max(MAX_DIFF.get(what, 0.0), dmax)
-    return dmax
-
-
-def _replay(inp: Inputs, gains: EKFBankGains, *, numpy_too: bool = False, event_capacity: int = 256,
-            n: int | None = None, exact: bool = False) -> dict:
-    """Step a Python bank (numba backend) and the compiled step side by side, comparing.
-
-    ``exact``: also require bit-for-bit equality (same expressions in the same order, no
-    fastmath on either side), which catches order changes far below the 1e-12 bound.
-    """
-    tol = 0.0 if exact else TOL
-    gains = dataclasses.replace(gains, backend="numba")
+def _replay(inp: Inputs, gains: EKFBankGains, n: int | None = None) -> dict:
+    """Step a bank through the flight's inputs, recording what the tests look at."""
     bank = _bank(inp.params, gains, inp.dt)
-    ref_np = _bank(inp.params, dataclasses.replace(gains, backend="numpy"), inp.dt) \
-        if numpy_too else None
-    P, S = cb.pack(bank, event_capacity)
-    nu = bank.nu
-    diag_out = np.zeros(2 * nu + 1)
-    tel_out = np.zeros(3 * nu)
     seen = {"gate_closed": False, "started_at": None, "isolated": set(), "classes": set()}
     n = len(inp.t) if n is None else n
     for k in range(n):
-        t, row, u = float(inp.t[k]), inp.meas[k], inp.u[k]
-        m = _measurement(row)
-        dg = bank.step(t, m, u)
-        cb.step(P, S, t, row, u, diag_out, tel_out)
-        _diff(_state_regions(P, cb.state_of(bank, P)), _state_regions(P, S), tol, "state", k)
-        _diff(bank.telemetry, tel_out, tol, "telemetry", k)
-        _diff(dg.est_gain, diag_out[:nu], tol, "est_gain", k)
-        assert np.array_equal(dg.fault_class, diag_out[nu:2 * nu]), k
-        assert dg.isolated == diag_out[2 * nu], k
-        if len(bank.events) <= event_capacity:
-            assert cb.events_from_state(P, S, bank) == bank.events, k
-        if ref_np is not None:
-            dn = ref_np.step(t, m, u)
-            _diff(ref_np.x, S[cb.S_X:cb.S_X + 7 * nu].reshape(nu, 7), TOL_NUMPY, "x numpy", k)
-            _diff(ref_np.P, S[cb.S_COV:cb.S_COV + 49 * nu].reshape(nu, 7, 7), TOL_NUMPY,
-                  "P numpy", k)
-            _diff(ref_np.telemetry, tel_out, TOL_NUMPY, "telemetry numpy", k)
-            _diff(dn.est_gain, diag_out[:nu], TOL_NUMPY, "est_gain numpy", k)
-            assert np.array_equal(dn.fault_class, diag_out[nu:2 * nu]), k
-            assert dn.isolated == diag_out[2 * nu] and ref_np.events == bank.events, k
+        t = float(inp.t[k])
+        dg = bank.step(t, _measurement(inp.meas[k]), inp.u[k])
         seen["gate_closed"] |= bool(np.isposinf(bank._excited_since).any())
-        if seen["started_at"] is None and bank._started:
+        if seen["started_at"] is None and bank.started:
             seen["started_at"] = t
         seen["isolated"].add(dg.isolated)
         seen["classes"].update(int(c) for c in dg.fault_class)
-    return {"bank": bank, "P": P, "S": S, "seen": seen, "diag": diag_out, "tel": tel_out}
+    return {"bank": bank, "P": bank.kernel_P, "seen": seen}
+
+
+def _kernel_steps(inp: Inputs, P: np.ndarray, S: np.ndarray, k0: int, k1: int,
+                  diag_out: np.ndarray, tel_out: np.ndarray) -> None:
+    for k in range(k0, k1):
+        cb.step(P, S, float(inp.t[k]), inp.meas[k], inp.u[k], diag_out, tel_out)
 
 
 # ------------------------------------------------------------------------------------------------
-# Equality over the flight
+# The law on the flight
 # ------------------------------------------------------------------------------------------------
 
 
@@ -191,27 +149,23 @@ def test_replay_reproduces_the_flight(flight):
     assert [e[1].split(",")[0] for e in bank.events] == ["rotor6: gain fault", "rotor5: failure"]
 
 
-def test_flight_gains_every_step_and_numpy_backend(flight):
-    """The simulation's own gains: t_start, both fault classes, re-basing, the gate; the numpy
-    backend agrees to 1e-9."""
-    out = _replay(flight, flight.gains, numpy_too=True)
+def test_flight_gains_every_phase(flight):
+    """The simulation's own gains: t_start, both fault classes, re-basing, the gate."""
+    out = _replay(flight, flight.gains)
     seen, bank = out["seen"], out["bank"]
     assert seen["started_at"] == pytest.approx(flight.gains.t_start, abs=1.5 * flight.dt)
     assert seen["classes"] == {0, 1, 2} and seen["isolated"] >= {-1, 4, 5}
     assert seen["gate_closed"]  # rotors 2 and 3 switched off after the failure
     assert len(bank.events) == 2
     assert out["P"][cb.P_USE_DRAG] == 1.0 and out["P"][cb.P_USE_GATE] == 1.0
-
-
-def test_bit_for_bit(flight):
-    """Flight gains with a > 128-sample window (numpy's pairwise re-sum): not one bit differs."""
-    out = _replay(flight, dataclasses.replace(flight.gains, window=0.15), exact=True)
-    assert out["P"][cb.P_N_WINDOW] > 128 and out["bank"].events
+    # the others assume the faulty rotors at their trusted estimates (re-basing)
+    assert np.array_equal(bank.base[[4, 5]], bank.trusted[[4, 5]])
+    assert np.all(bank.base[:4] == 1.0)
 
 
 @pytest.mark.parametrize("S", [1.0, 1.04, 1.08])
 def test_fading_factor(flight, S):
-    """Seed 001's three S, with the flight's gains (events included where S fades)."""
+    """Seed 001's three S, with the flight's gains."""
     out = _replay(flight, dataclasses.replace(flight.gains, S=S))
     # without fading (S = 1) the estimates move too slowly for a class change in 0.9 s
     assert bool(out["bank"].events) == (S > 1.0)
@@ -250,11 +204,6 @@ def test_variants(flight, extra):
     assert out["bank"].events
 
 
-def test_numpy_backend_without_drag_nor_gate(flight):
-    _replay(flight, dataclasses.replace(flight.gains, model_drag=False, min_excitation=0.0,
-                                        S=1.08), numpy_too=True, n=500)
-
-
 # ------------------------------------------------------------------------------------------------
 # Reset, events buffer, allocation
 # ------------------------------------------------------------------------------------------------
@@ -264,51 +213,46 @@ def test_reset_semantics(flight):
     """pack() of a flown-then-reset bank = a fresh bank; S0 restarts the compiled flight."""
     fresh = _bank(flight.params, flight.gains, flight.dt)
     P0, S0 = cb.pack(fresh)
-    assert np.array_equal(cb.state_of(fresh, P0), S0)  # S0 is the reset state, scratch zero
-    out = _replay(flight, flight.gains, n=700)
-    bank, P, S = out["bank"], out["P"], out["S"]
+    assert np.array_equal(fresh.kernel_S, S0)
+    bank = _replay(flight, flight.gains, n=700)["bank"]
     assert bank.events
     P1, S1 = cb.pack(bank)  # whatever state the bank is in
     assert np.array_equal(P1, P0) and np.array_equal(S1, S0)
     bank.reset()
-    assert np.array_equal(cb.state_of(bank, P), S0)
-    # compiled: run, restart from S0, run again: identical
+    assert np.array_equal(bank.kernel_S, S0) and bank.events == []
+    assert np.array_equal(bank.telemetry, fresh.telemetry)
+    assert np.array_equal(bank.est_gain, fresh.est_gain)
+    # compiled: run, restart from S0, run again: identical, and the bank's events
     nu = bank.nu
     runs = []
+    S = S0.copy()
     for _ in range(2):
         S[:] = S0
         d, tl = np.zeros(2 * nu + 1), np.zeros(3 * nu)
         rec = []
         for k in range(700):
-            cb.step(P, S, float(flight.t[k]), flight.meas[k], flight.u[k], d, tl)
+            cb.step(P0, S, float(flight.t[k]), flight.meas[k], flight.u[k], d, tl)
             rec.append(np.concatenate([d, tl]))
-        runs.append((np.array(rec), _state_regions(P, S), cb.events_from_state(P, S)))
+        runs.append((np.array(rec), _state(P0, S), cb.events_from_state(P0, S)))
     assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
-    assert runs[0][2] == runs[1][2] == _bank_events(flight, 700)
-
-
-def _bank_events(inp: Inputs, n: int) -> list:
-    bank = _bank(inp.params, inp.gains, inp.dt)
-    for k in range(n):
-        bank.step(float(inp.t[k]), _measurement(inp.meas[k]), inp.u[k])
-    return bank.events
+    assert runs[0][2] == runs[1][2] == _replay(flight, flight.gains, n=700)["bank"].events
 
 
 def test_event_buffer_overflow_is_counted(flight):
-    out = _replay(flight, flight.gains, event_capacity=1)
-    P, S, bank = out["P"], out["S"], out["bank"]
+    bank = _replay(flight, flight.gains)["bank"]
+    P, S = cb.pack(bank, event_capacity=1)
+    d, tl = np.zeros(2 * bank.nu + 1), np.zeros(3 * bank.nu)
+    _kernel_steps(flight, P, S, 0, len(flight.t), d, tl)
     assert len(bank.events) == 2 and S[cb.S_EV_N] == 1 and S[cb.S_EV_LOST] == 1
     with pytest.warns(UserWarning, match="1 class change"):
         assert cb.events_from_state(P, S) == bank.events[:1]
     P0, S0 = cb.pack(bank, event_capacity=0)
-    d, tl = np.zeros(2 * bank.nu + 1), np.zeros(3 * bank.nu)
-    for k in range(len(flight.t)):
-        cb.step(P0, S0, float(flight.t[k]), flight.meas[k], flight.u[k], d, tl)
+    _kernel_steps(flight, P0, S0, 0, len(flight.t), d, tl)
     assert S0[cb.S_EV_N] == 0 and S0[cb.S_EV_LOST] == 2
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         assert cb.events_from_state(P0, S0) == []
-    assert cb.diagnosis(P0, d).isolated == bank.decision.isolated
+    assert cb.diagnosis(P0, d).isolated == bank.isolated
 
 
 @njit
@@ -347,7 +291,7 @@ def test_pack_rejects_and_layout_is_consistent(flight):
     P, S = cb.pack(bank)
     assert P.shape == (cb.P_N,) and S.shape == (int(P[cb.P_S_LEN]),)
     assert int(P[cb.P_S_BUF]) == cb.S_EV + cb.EV_REC * cb.EVENT_CAPACITY
-    assert len(S) - int(P[cb.P_S_BUF]) == bank.nu * bank.decision.n_window
+    assert len(S) - int(P[cb.P_S_BUF]) == bank.nu * bank.n_window
     with pytest.raises(ValueError, match="event_capacity"):
         cb.pack(bank, event_capacity=-1)
     with pytest.raises(ValueError, match="rotors"):
@@ -355,48 +299,17 @@ def test_pack_rejects_and_layout_is_consistent(flight):
 
 
 # ------------------------------------------------------------------------------------------------
-# unpack: the kernel state back into the Python bank (what CompiledFlight.sync does)
+# unpack: a compiled flight's state into the bank (what CompiledFlight.sync does)
 # ------------------------------------------------------------------------------------------------
 
 #: steps continued after unpacking (fewer where the flight ends sooner)
 K_MORE = 200
-#: the bank's per-step work buffers (written before they are read, so not state; the kernel has
-#: its own), its constants, and ``decision.prob`` (only ``probabilities()`` writes it)
-_NOT_STATE = {"_Phi", "_Ah", "_Z", "_zbuf", "_drag", "_obs", "prob",
-              "params", "model", "_kconst", "decision", "lag"}
-
-
-def _assert_same_bank(a: EKFBank, b: EKFBank) -> None:
-    """Every attribute of the banks, their decisions and lags equal, types and dtypes included.
-
-    Generic over ``vars()``, so state added to the bank later is compared too.
-    """
-    for name, oa, ob in (("bank", a, b), ("decision", a.decision, b.decision),
-                         ("lag", a.lag, b.lag)):
-        va, vb = vars(oa), vars(ob)
-        assert va.keys() == vb.keys(), name
-        for key, x in va.items():
-            if key in _NOT_STATE:
-                continue
-            y = vb[key]
-            what = f"{name}.{key}"
-            if isinstance(x, np.ndarray):
-                assert isinstance(y, np.ndarray) and x.dtype == y.dtype, what
-                assert x.shape == y.shape and np.array_equal(x, y, equal_nan=True), what
-            else:
-                assert type(x) is type(y) and x == y, what
-
-
-def _kernel_steps(inp: Inputs, P: np.ndarray, S: np.ndarray, k0: int, k1: int,
-                  diag_out: np.ndarray, tel_out: np.ndarray) -> None:
-    for k in range(k0, k1):
-        cb.step(P, S, float(inp.t[k]), inp.meas[k], inp.u[k], diag_out, tel_out)
 
 
 @pytest.fixture(scope="module")
 def checkpoints(flight) -> dict[str, int]:
     """Steps after which to unpack, chosen where the state is in each of its phases."""
-    bank = _bank(flight.params, dataclasses.replace(flight.gains, backend="numba"), flight.dt)
+    bank = _bank(flight.params, flight.gains, flight.dt)
     P, S = cb.pack(bank)
     d, tl = np.zeros(2 * bank.nu + 1), np.zeros(3 * bank.nu)
     first: dict[str, int] = {}
@@ -411,30 +324,24 @@ def checkpoints(flight) -> dict[str, int]:
     return {"reset": 0, "before_t_start": 3, **first, "late": len(flight.t) - K_MORE}
 
 
-@pytest.mark.parametrize("into", ["fresh", "flown", "numpy"])
+@pytest.mark.parametrize("into", ["fresh", "flown"])
 @pytest.mark.parametrize("at", ["reset", "before_t_start", "started", "pending", "first_event",
                                 "late"])
 def test_unpack_then_continue_in_python(flight, checkpoints, at, into):
-    """(a) After N kernel steps, ``unpack`` makes the Python bank read as the kernel's state
-    (``state_of`` gives ``S`` back, events, diagnosis, telemetry) and as a Python bank that made
-    the N steps itself (every attribute). (b) ``bank.step`` then continues exactly as the kernel.
+    """(a) After N steps on the compiled path's own arrays, ``unpack`` makes the bank read as
+    that state (state, events, diagnosis, telemetry) and as a bank that made the N steps itself.
+    (b) ``bank.step`` then continues as the arrays do, bit for bit.
 
     ``into``: a freshly built bank; one that flew the whole flight first (everything must be
-    overwritten, also back to the reset state); a numpy-backend bank (continues to 1e-9).
+    overwritten, also back to the reset state).
     """
     n = checkpoints[at]
-    gains = dataclasses.replace(flight.gains, backend="numba")
-    ref = _bank(flight.params, gains, flight.dt)  # the Python bank that makes the N steps itself
+    ref = _replay(flight, flight.gains, n=n)["bank"]  # the bank that makes the N steps itself
     P, S = cb.pack(ref)
     nu = ref.nu
     d, tl = np.zeros(2 * nu + 1), np.zeros(3 * nu)
     _kernel_steps(flight, P, S, 0, n, d, tl)
-    for k in range(n):
-        ref.step(float(flight.t[k]), _measurement(flight.meas[k]), flight.u[k])
-    if into == "numpy":
-        bank = _bank(flight.params, dataclasses.replace(gains, backend="numpy"), flight.dt)
-    else:
-        bank = _bank(flight.params, gains, flight.dt)
+    bank = _bank(flight.params, flight.gains, flight.dt)
     if into == "flown":
         for k in range(len(flight.t)):
             bank.step(float(flight.t[k]), _measurement(flight.meas[k]), flight.u[k])
@@ -444,43 +351,29 @@ def test_unpack_then_continue_in_python(flight, checkpoints, at, into):
     assert bank.events is events_list  # updated in place, as a flight appends to it
 
     # (a) the kernel's state, exactly
-    assert np.array_equal(_state_regions(P, cb.state_of(bank, P)), _state_regions(P, S))
-    n_ev = int(S[cb.S_EV_N])
-    rec = S[cb.S_EV:cb.S_EV + cb.EV_REC * n_ev].reshape(n_ev, cb.EV_REC)
-    rec_back = cb.state_of(bank, P)[cb.S_EV:cb.S_EV + cb.EV_REC * n_ev].reshape(n_ev, cb.EV_REC)
-    assert np.array_equal(rec[:, :4], rec_back[:, :4])  # β̂ only to the two decimals printed
+    assert np.array_equal(_state(P, bank.kernel_S), _state(P, S))
+    assert np.array_equal(_state(P, bank.kernel_S), _state(P, ref.kernel_S))
     assert bank.events == cb.events_from_state(P, S) == ref.events
-    dg = bank._diagnosis()
     if n > 0:  # diag_out/tel_out are written by the steps
-        assert np.array_equal(bank.est_gain, d[:nu]) and dg.isolated == d[2 * nu]
+        assert np.array_equal(bank.est_gain, d[:nu]) and bank.isolated == d[2 * nu]
         assert np.array_equal(bank.fault_class, d[nu:2 * nu])
         assert np.array_equal(bank.telemetry, tl)
     assert np.array_equal(bank.est_gain, ref.est_gain)
     assert np.array_equal(bank.telemetry, ref.telemetry)
-    if into != "numpy":
-        _assert_same_bank(bank, ref)
-    if at == "pending":
-        assert bank.decision._n_pending > 0 and (bank.decision._since > 0).any()
     if at == "first_event":
-        assert len(bank.events) == 1 and (bank.P[:, 6, 6] == gains.p0_gain).sum() == nu - 1
+        assert len(bank.events) == 1 and (bank.P[:, 6, 6] == flight.gains.p0_gain).sum() == nu - 1
     if at == "late":
         assert len(bank.events) == 2 and np.isposinf(bank._excited_since).any()
-        assert bank.decision._n_faulty == 2
+        assert (bank.fault_class > 0).sum() == 2
 
-    # (b) continuing: the Python step and the kernel step agree at every step
-    tol = TOL_NUMPY if into == "numpy" else 0.0
+    # (b) continuing: the bank's step and the arrays' step agree at every step
     n_end = min(n + K_MORE, len(flight.t))
     for k in range(n, n_end):
         t, row = float(flight.t[k]), flight.meas[k]
         dg = bank.step(t, _measurement(row), flight.u[k])
         cb.step(P, S, t, row, flight.u[k], d, tl)
-        if into == "numpy":
-            _diff(bank.x, S[cb.S_X:cb.S_X + 7 * nu].reshape(nu, 7), tol, "x numpy", k)
-            _diff(bank.P, S[cb.S_COV:cb.S_COV + 49 * nu].reshape(nu, 7, 7), tol, "P numpy", k)
-        else:
-            _diff(_state_regions(P, cb.state_of(bank, P)), _state_regions(P, S), tol, "state", k)
-        _diff(bank.telemetry, tl, tol, "telemetry", k)
-        _diff(dg.est_gain, d[:nu], tol, "est_gain", k)
+        assert np.array_equal(_state(P, bank.kernel_S), _state(P, S)), k
+        assert np.array_equal(bank.telemetry, tl) and np.array_equal(dg.est_gain, d[:nu]), k
         assert np.array_equal(dg.fault_class, d[nu:2 * nu]) and dg.isolated == d[2 * nu], k
         assert bank.events == cb.events_from_state(P, S), k
     if n_end == len(flight.t):
@@ -499,7 +392,12 @@ def test_unpack_rejects_another_layout(flight):
     P4[cb.P_NU] = 4
     with pytest.raises(ValueError, match="rotors"):
         cb.unpack(bank, P4, S)
-    assert np.array_equal(cb.state_of(bank, P), S)  # a rejected unpack leaves the bank as it was
+    Pd = P.copy()
+    Pd[cb.P_SQS] += 1e-3
+    with pytest.raises(ValueError, match="configuration"):
+        cb.unpack(bank, Pd, S)
+    assert np.array_equal(bank.kernel_S, S)  # a rejected unpack leaves the bank as it was
+    assert np.array_equal(other.kernel_S, cb.pack(other)[1])
 
 
 def test_a_compiled_flight_leaves_sim_observer_as_a_python_flight_does():
@@ -512,12 +410,11 @@ def test_a_compiled_flight_leaves_sim_observer_as_a_python_flight_does():
             "sim.duration_s=2.6", 'controller.name="template"', "controller.gains={}",
             f'sim.backend="{backend}"']))
         assert sim.backend == backend
-        P = cb.pack(sim.observer)[0]
+        P = sim.observer.kernel_P
         seen = []
 
         def hook(s: Simulation, step: int, P: np.ndarray = P, seen: list = seen) -> None:
-            seen.append((step, _state_regions(P, cb.state_of(s.observer, P)),
-                         list(s.observer.events)))
+            seen.append((step, _state(P, s.observer.kernel_S), list(s.observer.events)))
 
         results[backend] = sim.run(on_sample=hook, sample_every=500)
         sims[backend], samples[backend] = sim, seen
@@ -526,8 +423,8 @@ def test_a_compiled_flight_leaves_sim_observer_as_a_python_flight_does():
     assert a.events == b.events == results["python"].events
     assert np.array_equal(a.est_gain, b.est_gain) and (b.fault_class > 0).any()
     assert np.array_equal(a.fault_class, b.fault_class)
-    assert np.array_equal(a.x, b.x) and np.array_equal(a.P, b.P)
-    _assert_same_bank(a, b)
+    assert np.array_equal(_state(P, a.kernel_S), _state(P, b.kernel_S))
+    assert np.array_equal(a.telemetry, b.telemetry)
     # mid-flight too: sync() unpacks before the video hook looks
     sa, sb = samples["python"], samples["compiled"]
     assert [s[0] for s in sa] == [s[0] for s in sb] and len(sa) > 3

@@ -42,58 +42,11 @@ channel and the torque is rotated back.
 
 ``diag=None`` (no bank) or ``reconfigure=False``: nominal allocation (all gains 1, no removal).
 
-Reconfigurable allocation (seed 001 §3.2, eqs. 20–27), generic over ``nu`` rotors
---------------------------------------------------------------------------------
-
-Notation. Our actuators take rotor thrust (N); the fault layer applies ``thrust_i = g_i × u_i``.
-Seed 001's lift factor ratio k̂_i / k̄_i is the estimated gain ĝ_i, its K̂ = diag(ĝ), and its
-Ω_i² (rotor speed squared, the input) is our command u_i. The effectiveness matrix ``B4`` (rows
-Fz, τx, τy, τz, per newton of thrust) comes from :class:`uav_mj.params.NominalParams`; the
-paper's B (eq. 21) is ``J⁻¹ B4[1:]`` (angular acceleration per newton), which only rescales rows.
-
-Modes (``alloc_mode`` telemetry: 0 … 3):
-
-``nominal`` / ``gain_fault``
-    Pseudo-inverse allocation with the estimated gains (eq. 22). Default
-    ``weighting="scaled"``: u = (B4 diag(ĝ))⁺ w, the minimum-norm command that produces w with the
-    degraded rotors (a weak rotor gets a share ∝ ĝ², it is unloaded). ``weighting="paper"``: eq. 22
-    as printed, u = diag(ĝ)⁻¹ B4⁺ w (the healthy thrust distribution, each command scaled up by
-    1/ĝ: the weak rotor is driven towards saturation). Both give B4 diag(ĝ) u = w exactly when
-    nothing saturates. Commands are then clipped to ``[ctrl_min, ctrl_max]``.
-    Saturation-equivalent gain (eq. 23): a rotor that cannot reach its command acts as
-    ``k̃_i = ĝ_i u_applied,i / u_cmd,i``; ξ̂ = ‖I − K̃ K̂⁻¹‖₂ = max_i |1 − u_applied,i / u_cmd,i|.
-    The mode reads ``gain_fault`` from β̂ = 1 − ĝ ≥ 0.15 on an active rotor (seed 001's β̂).
-``rotor_off``
-    A failed (or switched-off) rotor's column is removed: B is 4 × (nu − 1) (eq. 25).
-``yaw_dropped``
-    When removing the rotor leaves another near zero or negative thrust at hover (the opposite
-    rotor: seed 001 eq. 25 shows rotor 4 ≈ 0 when rotor 1 fails; in our tilted hex it is exactly
-    0, because the null space of the 4×5 matrix has no component on rotor 4), yaw is given up:
-    rows (Fz, τ_roll, τ_pitch) only, 3 × (nu − 1) (eq. 26), with roll/pitch expressed in a body
-    frame rotated about z_b so that x_b lies along the failed arm (eq. 27: B̄₃ₓ₅). The rotation
-    is orthogonal on the two torque rows, so the minimum-norm solution is the same as with the
-    unrotated rows; what the frame changes is how the controller splits its roll/pitch channels
-    (above), which is what the paper uses it for ("to avoid the asymmetry of B₃ₓ₅ in roll and
-    pitch making the controller diverge"). "Near zero": below ``yaw_drop_fraction`` of the mean
-    hover thrust, or the hover wrench not reachable at all.
-
-Stability criterion (eq. 24). From V̇₂ = −‖σ‖ (‖Hα‖ − ρ̂ ξ̂ ρ̃ ‖A(z₂ − C z₁) + F − η̈_d + C ż₁‖)
-− ZᵀQZ ≤ 0: the switching term must dominate the allocation mismatch. The paper writes
-ρ̂ = √λmax(BᵀB), ρ̃ = √λmin(BᵀB); for a 3 × 6 B the latter is literally 0, and the bound it comes
-from is ‖B (I − K̃K̂⁻¹) B⁺‖ ≤ ‖B‖ ξ̂ ‖B⁺‖, so we take ρ̃ = ‖B⁺‖ = 1 / σ_min(B): the criterion is
-``‖Hα‖ ≥ cond(B) ξ̂ ‖demand‖`` with B = J⁻¹ B4[torque rows, active] diag(ĝ) (2 rows, in the
-failed-arm frame, with yaw dropped). The controller switches a gain-faulted rotor off when it
-keeps failing (guards above).
-
-Allocator settings (not scenario gains): ``min_gain`` = 0.05, the lower clip of the gains used
-for allocation (an active rotor at ĝ ≈ 0 should be failed); ``refresh_tol`` = 5e-3, the
-pseudo-inverse is recomputed only when a gain moved by more than this (about 3σ of the bank's
-converged estimate noise, so it is not rebuilt on noise every step); ``yaw_secondary`` (ours, on
-when ``yaw_rate_damping > 0``): with yaw dropped, the yaw torque the controller still passes is
-realised as a *secondary* objective, in the null space of the three kept rows, scaled back so
-that no command leaves its limits (``yaw_fraction`` = the λ used); roll, pitch and thrust are
-never traded for it. :class:`controllers.reconfig.ReconfigAllocator` is a Python handle on these
-functions (stand-alone, or ``BacksteppingSMC.alloc`` on the controller's own state).
+The allocation itself (seed 001 §3.2, eqs. 20–27: modes, eq. 22's two weightings, eq. 23, our
+reading of eq. 24, the allocator settings) is :mod:`controllers.reconfig_law`: ``@njit``
+functions this law calls on the first ``P_ALLOC_N``/``S_ALLOC_N`` slots of its vectors, a module
+that does not import this one. :class:`controllers.reconfig.ReconfigAllocator` is a Python
+handle on them (stand-alone, or ``BacksteppingSMC.alloc`` on the controller's own state).
 
 The law written once
 --------------------
@@ -101,25 +54,22 @@ The law written once
 Everything above is :func:`step` and the ``@njit`` functions it calls (the one-law form of
 :mod:`controllers.template`): :meth:`BacksteppingSMC.compute` and the compiled callback run the
 same machine code. Its arithmetic keeps the float semantics of the Python controller it replaced
-(the traces recorded then are reproduced): ``min``/``max`` of two floats as CPython's
-(:func:`~controllers.compiled._pymath.pmin`/``pmax``), NumPy's NaN rules where that code used
-NumPy (``_npmin``/``_npmax``, ``np.sign``, ``np.argmin``, ``np.max``), ``math.hypot`` as CPython
-3.11's (:func:`~controllers.compiled._pymath.py_hypot`), ``x ** 2`` written ``x * x``. Matrix
-products are sums in index order; pseudo-inverses, least squares and singular values come from
-numba's LAPACK binding. The nominal allocation after ``reset()`` is computed by NumPy in
-:func:`pack_allocator` (the bits the recorded traces start from); every rebuild in flight is
-:func:`_rebuild`'s.
+where that is free: ``min``/``max`` are numba's, which follow Python's rule for two floats;
+NumPy's NaN rules where that code used NumPy (``np.sign``, ``np.argmin``); ``x ** 2`` written
+``x * x``. ``math.hypot`` is libm's (numba's), not CPython's correctly rounded one: a last-bit
+difference that changes no shipped trace by more than 4e-15 (``docs/performance.md``, "One copy
+of each law"). The allocation's own rules are in :mod:`controllers.reconfig_law`.
 
 Events (rotor removed, rotor switched off) are recorded in ``S`` (``S_EV``: time, kind, rotor,
 ξ̂, yaw dropped); :func:`events` formats them (``BacksteppingSMC.events``).
 
-Parameter vector ``P`` (float64, ``P_N``); per-actuator blocks have ``NU_MAX`` slots, matrix rows
-are stored with stride ``NU_MAX``:
+Parameter vector ``P`` (float64, ``P_N``): the allocation's ``P_ALLOC_N`` slots
+(:mod:`controllers.reconfig_law`: ``P_NU``, settings, ``B4``, limits, rotated rows), then the
+controller's; per-actuator blocks have ``NU_MAX`` slots, matrix rows stride ``NU_MAX``:
 
 ==============  ============  =========================================================
 offset          size          content
 ==============  ============  =========================================================
-P_NU            1             number of rotors nu
 P_DT            1             control period, s
 P_M, P_GRAV     1, 1          nominal mass (kg), gravity (m/s²)
 P_J, P_JINV     9, 9          inertia J and J⁻¹, row-major
@@ -133,30 +83,19 @@ P_HOLD          1             eq24_hold, s
 P_TRIM_MARGIN   1             eq24_trim_margin
 P_YAW_DAMP      1             yaw_rate_damping, 1/s
 P_RECONF        1             reconfigure (1/0)
-P_PAPER         1             weighting: 1 "paper", 0 "scaled"
-P_YDF           1             allocator yaw_drop_fraction
-P_GFB           1             allocator gain_fault_beta (β̂ from which the mode is gain_fault)
-P_MING          1             allocator min_gain
-P_RTOL          1             allocator refresh_tol
-P_YSEC          1             allocator yaw_secondary (1/0)
 P_HA3, P_HA2    1, 1          ‖Hα‖ over 3 and over 2 channels (eq. 24's left-hand side)
 P_SINMT         1             sin(max_tilt)
 P_DA            1             dirty-derivative weight dt / (deriv_tau + dt), or 0
 P_HASLAT        1             the airframe has in-plane rotor forces (1/0)
-P_MG            1             mass · gravity (the hover thrust of ``_yaw_drop_needed``)
-P_B4            4 × NU_MAX    B4 rows Fz, τx, τy, τz
 P_BLAT          2 × NU_MAX    B6 rows Fx, Fy
-P_CMIN, P_CMAX  NU_MAX each   command limits
-P_AZ            NU_MAX        rotor azimuths atan2(y, x)
-P_FC, P_FS      NU_MAX each   cos, sin of the azimuths (the failed-arm frame)
-P_JB            3 × NU_MAX    J⁻¹ B4[1:] (B of eq. 21, NumPy's product)
-P_RB            NU_MAX × 2 ×  per axis rotor i: R_iᵀ B4[1:3] (NumPy's product)
-                NU_MAX
-P_RJB           NU_MAX × 2 ×  per axis rotor i: R_iᵀ (J⁻¹ B4[1:])[:2] (NumPy's product)
-                NU_MAX
+P_DOB           1             disturbance_observer: the position DOB's bandwidth L (0: off)
+P_DOB_LIM       1             dob_limit, m/s²
 ==============  ============  =========================================================
 
-State vector ``S`` (float64, ``S_N``):
+State vector ``S`` (float64, ``S_N``): the allocation's ``S_ALLOC_N`` slots
+(:mod:`controllers.reconfig_law`: active rotors, yaw drop and its frame, ĝ, commands, k̃, ξ̂, the
+allocation matrix, cond(B); ``ReconfigAllocator.reset`` restores only them), then the
+controller's:
 
 ==============  ============  =========================================================
 offset          size          content
@@ -170,58 +109,59 @@ S_FAIL_SINCE    1             its start, s
 S_CLASSES       NU_MAX        last diagnosis' classes
 S_MAXCLASS      1             their maximum
 S_FLAT          2             body in-plane force of the last trim allocation (F_x, F_y), N
-S_ACTIVE        NU_MAX        allocator: rotor active (1/0)
-S_NFAILED       1             number of removed rotors
-S_FAILED        NU_MAX        removed rotors, in removal order
-S_YAWDROP       1             yaw dropped (1/0)
-S_FRAME_IDX     1             rotor whose arm is the frame's x axis (−1: angle 0)
-S_FRAME_ANGLE   1             the failed-arm frame's angle, rad
-S_FC, S_FS      1, 1          its cos, sin
-S_EST           NU_MAX        estimated gains ĝ (last diagnosis)
-S_UCMD, S_U     NU_MAX each   commanded and clipped commands of the last allocation
-S_EQUIV         NU_MAX        saturation-equivalent gains k̃ (eq. 23)
-S_XI            1             ξ̂ (eq. 23)
-S_USED          NU_MAX        gains the allocation was built with (ĝ clipped to min_gain)
-S_YAWFRAC       1             λ of the secondary yaw objective
-S_MODE          1             mode index (nominal, gain_fault, rotor_off, yaw_dropped)
-S_K             1             rows of the allocation (4, or 3 with yaw dropped)
-S_MFULL         NU_MAX × 4    allocation matrix (row i: rotor i, zero when removed; column 0:
-                              the trim allocation per newton of Fz)
-S_UG            NU_MAX        gains as used, 0 for removed rotors
-S_HAS_NZ        1             the secondary yaw direction exists (1/0)
-S_NZ, S_BZ      NU_MAX each   that direction n, and the achieved yaw row
-S_COND          1             cond(B) of eq. 24 (inf: no rotor left)
 S_NEV           1             number of recorded events
 S_EV            NU_MAX × 5    events: t, kind (0 removed, 1 switched off), rotor, ξ̂, yaw dropped
+S_DOB           3             position DOB state z (d̂ = z + L v; :mod:`controllers.smc`)
 ==============  ============  =========================================================
 
 At most one event per rotor can occur (each removes an active rotor), so ``NU_MAX`` slots hold
-all of them. ``S_ACTIVE`` … ``S_COND`` is the allocator's part (``ReconfigAllocator.reset``
-restores only it).
+all of them.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 from numba import njit
 
-from controllers.compiled._pymath import pmax, pmin, py_hypot
+from controllers.reconfig import ReconfigAllocator
+from controllers.reconfig_law import (
+    P_ALLOC_N,
+    P_NU,
+    S_ACTIVE,
+    S_ALLOC_N,
+    S_COND,
+    S_EST,
+    S_FC,
+    S_FS,
+    S_MODE,
+    S_NFAILED,
+    S_UG,
+    S_XI,
+    S_YAWDROP,
+    _allocate,
+    _eq24_rhs,
+    _fail,
+    _set_gains,
+    _trim_command,
+    _trim_margin,
+    pack_allocator,
+)
+from controllers.smc import check_dob, dob_estimate, dob_update, tilt_acceleration
+from uav_mj.config import rng
 from uav_mj.control import KernelController
 from uav_mj.control.controller import ControllerContext
 from uav_mj.control.layout import (
     A_CLASS,
     A_DIAG,
-    A_EST_GAIN,
     A_T,
     M_EULER,
     M_OMEGA,
     M_POS,
     M_VEL,
     NU_MAX,
-    O_CMD,
     O_RPY,
     O_TEL,
     R_ACC,
@@ -232,15 +172,12 @@ from uav_mj.control.layout import (
     R_YAW_RATE,
 )
 from uav_mj.errors import ConfigError
-from uav_mj.params import NominalParams
 
-__all__ = ["MODES", "P_N", "S_N", "BacksteppingSMC", "BacksteppingSMCGains", "condition_number",
-           "events", "pack", "pack_allocator", "step", "unpack"]
+__all__ = ["P_N", "S_N", "BacksteppingSMC", "BacksteppingSMCGains", "events", "pack", "step",
+           "unpack"]
 
 Vec3 = tuple[float, float, float]
 
-#: allocation modes, by ``S[S_MODE]`` (the ``alloc_mode`` telemetry)
-MODES = ("nominal", "gain_fault", "rotor_off", "yaw_dropped")
 @dataclass(frozen=True)
 class BacksteppingSMCGains:
     """Gains of :class:`BacksteppingSMC` (seed 001 prints none; these are ours).
@@ -281,6 +218,13 @@ class BacksteppingSMCGains:
         realises it only in the null space of the kept rows (thrust, roll, pitch), as far as
         the rotor limits allow: the yaw angle stays given up, its rate is damped with what is
         left. 0 (default): the paper's eqs. 26-28 as printed.
+    disturbance_observer : float
+        Ours, rad/s: bandwidth L of the position disturbance observer of the outer loop
+        (``controllers/smc.py``, "position DOB"). ``ki_pos`` alone holds the hover through an
+        undiagnosed loss only slowly (docs/seed001.md, "Holding position without a
+        diagnosis"). 0 (default): off, the outer PID as before.
+    dob_limit : float
+        Clamp of the disturbance estimate per world axis, m/s² (anti-windup).
     """
 
     reconfigure: bool = True
@@ -300,6 +244,8 @@ class BacksteppingSMCGains:
     eq24_trim_margin: float = 0.25
     yaw_drop_fraction: float = 0.05
     yaw_rate_damping: float = 0.0
+    disturbance_observer: float = field(default=0.0, metadata=rng(ge=0, doc="rad/s, 0 = off"))
+    dob_limit: float = field(default=3.0, metadata=rng(gt=0, doc="m/s², per axis"))
 
     def __post_init__(self) -> None:
         for key in ("kp_pos", "kd_pos", "ki_pos", "C", "A", "H", "alpha"):
@@ -373,9 +319,8 @@ class BacksteppingSMC(KernelController):
         self._h_alpha2 = math.hypot(H[0] * alpha[0], H[1] * alpha[1])
         self._sin_max_tilt = math.sin(g.max_tilt)
         self._deriv_a = self.dt / (g.deriv_tau + self.dt) if g.deriv_tau > 0 else 0.0
+        check_dob(g.disturbance_observer, g.dob_limit, self.dt)
         self.reset()
-        from controllers.reconfig import ReconfigAllocator  # it imports this module
-
         self.alloc = ReconfigAllocator.of(self)
 
     @property
@@ -384,116 +329,58 @@ class BacksteppingSMC(KernelController):
         return events(self._S)
 
 
-# --- P --------------------------------------------------------------------------------------
-P_NU = 0
-P_DT = 1
-P_M = 2
-P_GRAV = 3
-P_J = 4
-P_JINV = 13
-P_KP = 22
-P_KD = 25
-P_KI = 28
-P_ILIM = 31
-P_MAXTILT = 32
-P_C = 33
-P_A = 36
-P_H = 39
-P_ALPHA = 42
-P_BL = 45
-P_DTAU = 46
-P_HOLD = 47
-P_TRIM_MARGIN = 48
-P_YAW_DAMP = 49
-P_RECONF = 50
-P_PAPER = 51
-P_YDF = 52
-P_GFB = 53
-P_MING = 54
-P_RTOL = 55
-P_YSEC = 56
-P_HA3 = 57
-P_HA2 = 58
-P_SINMT = 59
-P_DA = 60
-P_HASLAT = 61
-P_MG = 62
-P_B4 = 63
-P_BLAT = P_B4 + 4 * NU_MAX
-P_CMIN = P_BLAT + 2 * NU_MAX
-P_CMAX = P_CMIN + NU_MAX
-P_AZ = P_CMAX + NU_MAX
-P_FC = P_AZ + NU_MAX
-P_FS = P_FC + NU_MAX
-P_JB = P_FS + NU_MAX
-P_RB = P_JB + 3 * NU_MAX
-P_RJB = P_RB + NU_MAX * 2 * NU_MAX
-P_N = P_RJB + NU_MAX * 2 * NU_MAX
+# --- P: the allocation's P_ALLOC_N slots (controllers.reconfig_law), then the controller's -----
+P_DT = P_ALLOC_N
+P_M = P_DT + 1
+P_GRAV = P_M + 1
+P_J = P_GRAV + 1
+P_JINV = P_J + 9
+P_KP = P_JINV + 9
+P_KD = P_KP + 3
+P_KI = P_KD + 3
+P_ILIM = P_KI + 3
+P_MAXTILT = P_ILIM + 1
+P_C = P_MAXTILT + 1
+P_A = P_C + 3
+P_H = P_A + 3
+P_ALPHA = P_H + 3
+P_BL = P_ALPHA + 3
+P_DTAU = P_BL + 1
+P_HOLD = P_DTAU + 1
+P_TRIM_MARGIN = P_HOLD + 1
+P_YAW_DAMP = P_TRIM_MARGIN + 1
+P_RECONF = P_YAW_DAMP + 1
+P_HA3 = P_RECONF + 1
+P_HA2 = P_HA3 + 1
+P_SINMT = P_HA2 + 1
+P_DA = P_SINMT + 1
+P_HASLAT = P_DA + 1
+P_BLAT = P_HASLAT + 1
+P_DOB = P_BLAT + 2 * NU_MAX  # disturbance_observer (L, rad/s; 0 = off)
+P_DOB_LIM = P_DOB + 1  # dob_limit
+P_N = P_DOB + 2
 
-# --- S --------------------------------------------------------------------------------------
-S_INTEG = 0
-S_PREV_OK = 3
-S_PREV = 4
-S_TRATE = 6
-S_FAIL_OK = 8
-S_FAIL_SINCE = 9
-S_CLASSES = 10
+# --- S: the allocation's S_ALLOC_N slots (controllers.reconfig_law), then the controller's -----
+S_INTEG = S_ALLOC_N
+S_PREV_OK = S_INTEG + 3
+S_PREV = S_PREV_OK + 1
+S_TRATE = S_PREV + 2
+S_FAIL_OK = S_TRATE + 2
+S_FAIL_SINCE = S_FAIL_OK + 1
+S_CLASSES = S_FAIL_SINCE + 1
 S_MAXCLASS = S_CLASSES + NU_MAX
 S_FLAT = S_MAXCLASS + 1
-S_ACTIVE = S_FLAT + 2
-S_NFAILED = S_ACTIVE + NU_MAX
-S_FAILED = S_NFAILED + 1
-S_YAWDROP = S_FAILED + NU_MAX
-S_FRAME_IDX = S_YAWDROP + 1
-S_FRAME_ANGLE = S_FRAME_IDX + 1
-S_FC = S_FRAME_ANGLE + 1
-S_FS = S_FC + 1
-S_EST = S_FS + 1
-S_UCMD = S_EST + NU_MAX
-S_U = S_UCMD + NU_MAX
-S_EQUIV = S_U + NU_MAX
-S_XI = S_EQUIV + NU_MAX
-S_USED = S_XI + 1
-S_YAWFRAC = S_USED + NU_MAX
-S_MODE = S_YAWFRAC + 1
-S_K = S_MODE + 1
-S_MFULL = S_K + 1
-S_UG = S_MFULL + 4 * NU_MAX
-S_HAS_NZ = S_UG + NU_MAX
-S_NZ = S_HAS_NZ + 1
-S_BZ = S_NZ + NU_MAX
-S_COND = S_BZ + NU_MAX
-S_NEV = S_COND + 1
+S_NEV = S_FLAT + 2
 S_EV = S_NEV + 1
 EV_W = 5
-S_N = S_EV + NU_MAX * EV_W
+S_DOB = S_EV + NU_MAX * EV_W  # the position DOB's state z (3), zero after reset()
+S_N = S_DOB + 3
 
 EV_REMOVED = 0
 EV_SWITCHED_OFF = 1
 
-_EPS = float(np.finfo(float).eps)
 
-
-# --- Python/NumPy-semantics scalar helpers ---------------------------------------------------
-
-
-@njit(cache=True)
-def _npmax(a, b):
-    # np.maximum: a NaN in either argument propagates
-    if a != a:
-        return a
-    if b != b:
-        return b
-    return a if a >= b else b
-
-
-@njit(cache=True)
-def _npmin(a, b):
-    if a != a:
-        return a
-    if b != b:
-        return b
-    return a if a <= b else b
+# --- NumPy-semantics scalar helper ---------------------------------------------------
 
 
 @njit(cache=True)
@@ -506,390 +393,6 @@ def _sign(x):
     if x == 0.0:
         return 0.0
     return x
-
-
-# --- reconfigurable allocation (seed 001 eqs. 20–27; module docstring) ------------------------
-
-
-@njit(cache=True)
-def _active_index(P, S):
-    """Indices of the active rotors, ascending."""
-    nu = int(P[P_NU])
-    na = 0
-    for j in range(nu):
-        if S[S_ACTIVE + j] != 0.0:
-            na += 1
-    idx = np.empty(na, np.int64)
-    jj = 0
-    for j in range(nu):
-        if S[S_ACTIVE + j] != 0.0:
-            idx[jj] = j
-            jj += 1
-    return idx
-
-
-@njit(cache=True)
-def _rebuild(P, S):
-    """The allocation of the current mode with the gains in use: eq. 22 (all rows), eq. 25 (the
-    removed rotors' columns dropped), eqs. 26–27 (yaw dropped: rows Fz and τ_roll, τ_pitch in
-    the failed-arm frame); then the secondary yaw direction and eq. 24's cond(B). The only
-    place that allocates (rare: a mode change, or a gain beyond ``refresh_tol``)."""
-    nu = int(P[P_NU])
-    yd = S[S_YAWDROP] != 0.0
-    k = 3 if yd else 4
-    fi = int(S[S_FRAME_IDX])
-    idx = _active_index(P, S)
-    na = idx.size
-    Ba = np.empty((k, na))
-    A = np.empty((k, na))  # achieved rows per unit command, Ba diag(g)
-    for jj in range(na):
-        j = idx[jj]
-        Ba[0, jj] = P[P_B4 + j]
-        if yd:
-            if fi >= 0:
-                Ba[1, jj] = P[P_RB + fi * 2 * NU_MAX + j]
-                Ba[2, jj] = P[P_RB + fi * 2 * NU_MAX + NU_MAX + j]
-            else:  # frame angle 0: R = I, numpy's R @ B4[1:3] is B4[1:3] exactly
-                Ba[1, jj] = P[P_B4 + NU_MAX + j]
-                Ba[2, jj] = P[P_B4 + 2 * NU_MAX + j]
-        else:
-            for r in range(1, 4):
-                Ba[r, jj] = P[P_B4 + r * NU_MAX + j]
-        gj = S[S_USED + j]
-        for r in range(k):
-            A[r, jj] = Ba[r, jj] * gj
-    for i in range(4 * NU_MAX):
-        S[S_MFULL + i] = 0.0
-    if na > 0:
-        if P[P_PAPER] != 0.0:
-            # eq. 22 as printed: diag(ĝ)⁻¹ B⁺ (the healthy distribution, scaled up by 1/ĝ)
-            M = np.linalg.pinv(Ba)
-            for ii in range(na):
-                gi = S[S_USED + idx[ii]]
-                for r in range(k):
-                    S[S_MFULL + 4 * idx[ii] + r] = M[ii, r] / gi
-        else:
-            # (B diag ĝ)⁺: the minimum-norm command with the degraded rotors
-            M = np.linalg.pinv(A)
-            for ii in range(na):
-                for r in range(k):
-                    S[S_MFULL + 4 * idx[ii] + r] = M[ii, r]
-    # removed rotors keep a zero row of the matrix: the clip then commands ctrl_min
-    S[S_K] = k
-    # gains as used, 0 for removed rotors (k̃ with nothing saturated; the lateral force)
-    for j in range(NU_MAX):
-        S[S_UG + j] = S[S_USED + j] if (j < nu and S[S_ACTIVE + j] != 0.0) else 0.0
-    # yaw as a secondary objective with yaw dropped: n (nu,) with rows·n = 0 and yaw·n = 1,
-    # the minimum-norm such direction (null-space projection of the yaw row, A the achieved
-    # rows per unit command in both weightings)
-    S[S_HAS_NZ] = 0.0
-    if yd and P[P_YSEC] != 0.0 and na > 0:
-        Bz = np.empty(na)
-        for jj in range(na):
-            Bz[jj] = P[P_B4 + 3 * NU_MAX + idx[jj]] * S[S_USED + idx[jj]]
-        ABz = np.zeros(k)
-        for r in range(k):
-            acc = 0.0
-            for jj in range(na):
-                acc += A[r, jj] * Bz[jj]
-            ABz[r] = acc
-        Ap = np.linalg.pinv(A)
-        v = np.empty(na)
-        for jj in range(na):
-            acc = 0.0
-            for r in range(k):
-                acc += Ap[jj, r] * ABz[r]
-            v[jj] = Bz[jj] - acc
-        den = 0.0
-        bb = 0.0
-        for jj in range(na):
-            den += Bz[jj] * v[jj]
-            bb += Bz[jj] * Bz[jj]
-        if den > 1e-9 * bb:
-            for j in range(NU_MAX):
-                S[S_NZ + j] = 0.0
-                S[S_BZ + j] = 0.0
-            for jj in range(na):
-                j = idx[jj]
-                S[S_NZ + j] = v[jj] / den
-                S[S_BZ + j] = P[P_B4 + 3 * NU_MAX + j] * S[S_USED + j]
-            S[S_HAS_NZ] = 1.0
-    # the paper's B (eq. 21, angular acceleration per unit command of the active rotors, in
-    # the failed-arm frame with yaw dropped) and its condition number: ρ̂ ρ̃ of eq. 24
-    if na == 0:
-        S[S_COND] = math.inf
-    else:
-        kk = 2 if yd else 3
-        Bat = np.empty((kk, na))
-        for jj in range(na):
-            j = idx[jj]
-            gj = S[S_USED + j]
-            for r in range(kk):
-                if yd:
-                    if fi >= 0:
-                        v_ = P[P_RJB + fi * 2 * NU_MAX + r * NU_MAX + j]
-                    else:
-                        v_ = P[P_JB + r * NU_MAX + j]
-                else:
-                    v_ = P[P_JB + r * NU_MAX + j]
-                Bat[r, jj] = v_ * gj
-        sv = np.linalg.svd(Bat, full_matrices=False)[1]
-        S[S_COND] = sv[0] / sv[-1] if sv[-1] > 0 else math.inf
-
-
-@njit(cache=True)
-def _mode_without_est(P, S):
-    """The mode from the state: rotor_off / yaw_dropped once a rotor is removed, else
-    gain_fault when β̂ = 1 − ĝ ≥ gain_fault_beta on an active rotor (NumPy's max: a NaN among
-    the active ĝ gives 'nominal')."""
-    if S[S_NFAILED] > 0:
-        S[S_MODE] = 3.0 if S[S_YAWDROP] != 0.0 else 2.0
-        return
-    nu = int(P[P_NU])
-    have = False
-    bmax = 0.0
-    for j in range(nu):
-        if S[S_ACTIVE + j] != 0.0:
-            b = 1.0 - S[S_EST + j]
-            if not have:
-                bmax = b
-                have = True
-            elif b != b or bmax != bmax:
-                bmax = math.nan
-            elif b > bmax:
-                bmax = b
-    S[S_MODE] = 1.0 if (have and bmax >= P[P_GFB]) else 0.0
-
-
-@njit(cache=True)
-def _yaw_drop_needed(P, S):
-    """Would the 4-row allocation leave a rotor near zero or negative thrust at hover (below
-    ``yaw_drop_fraction`` of the mean hover thrust), or not reach the hover wrench at all?"""
-    idx = _active_index(P, S)
-    n = idx.size
-    if n < 4:  # fewer rotors than rows
-        return True
-    w0 = P[P_MG]
-    B = np.empty((4, n))
-    for jj in range(n):
-        j = idx[jj]
-        for r in range(4):
-            B[r, jj] = P[P_B4 + r * NU_MAX + j] * S[S_USED + j]
-    w = np.zeros(4)
-    w[0] = w0
-    # numpy's rcond=None is eps · max(M, N)
-    u = np.linalg.lstsq(B, w, _EPS * max(4, n))[0]
-    ss = 0.0
-    for r in range(4):
-        acc = 0.0
-        for jj in range(n):
-            acc += B[r, jj] * u[jj]
-        d = acc - w[r]
-        ss += d * d
-    if math.sqrt(ss) > 1e-6 * w0:  # the hover wrench is not reachable
-        return True
-    if P[P_PAPER] != 0.0:  # the hover share as eq. 22 prints it: diag(ĝ)⁻¹ B⁺ w
-        B0 = np.empty((4, n))
-        for jj in range(n):
-            for r in range(4):
-                B0[r, jj] = P[P_B4 + r * NU_MAX + idx[jj]]
-        Mp = np.linalg.pinv(B0)
-        for jj in range(n):
-            # pinv @ [w0, 0, 0, 0]: the zero entries add exact zeros
-            u[jj] = Mp[jj, 0] * w0 / S[S_USED + idx[jj]]
-    umin = u[0]
-    for jj in range(1, n):
-        umin = _npmin(umin, u[jj])
-    return umin < P[P_YDF] * w0 / n
-
-
-@njit(cache=True)
-def _drop_yaw(P, S, i):
-    """Give up yaw (eqs. 26–27): roll/pitch rows in the frame whose x lies on rotor i's arm."""
-    S[S_FRAME_IDX] = i
-    S[S_FRAME_ANGLE] = P[P_AZ + i]
-    S[S_FC] = P[P_FC + i]
-    S[S_FS] = P[P_FS + i]
-    S[S_YAWDROP] = 1.0
-    _rebuild(P, S)
-    _mode_without_est(P, S)
-
-
-@njit(cache=True)
-def _fail(P, S, i):
-    """Remove rotor ``i`` (eq. 25); True if yaw had to be dropped as a consequence."""
-    if S[S_ACTIVE + i] == 0.0:
-        return False
-    S[S_ACTIVE + i] = 0.0
-    nf = int(S[S_NFAILED])
-    S[S_FAILED + nf] = i
-    S[S_NFAILED] = nf + 1
-    _rebuild(P, S)
-    _mode_without_est(P, S)
-    if S[S_YAWDROP] == 0.0 and _yaw_drop_needed(P, S):
-        _drop_yaw(P, S, i)
-        return True
-    return False
-
-
-@njit(cache=True)
-def _set_gains(P, S, aux):
-    """Use the estimated effectiveness ĝ (``aux``'s est_gain; failed rotors' values are
-    ignored): rebuilt only when an active rotor's gain, clipped to ``min_gain``, moved by more
-    than ``refresh_tol``; then the mode."""
-    nu = int(P[P_NU])
-    mg = P[P_MING]
-    tol = P[P_RTOL]
-    tot = 0.0
-    for j in range(nu):
-        v = aux[A_EST_GAIN + j]
-        S[S_EST + j] = v
-        tot += v
-    if not math.isnan(tot):  # no NaN: the test on floats
-        for j in range(nu):
-            v = aux[A_EST_GAIN + j]
-            if S[S_ACTIVE + j] != 0.0 and abs((v if v >= mg else mg) - S[S_USED + j]) > tol:
-                for jj in range(nu):
-                    S[S_USED + jj] = _npmax(aux[A_EST_GAIN + jj], mg)
-                _rebuild(P, S)
-                break
-        if S[S_NFAILED] > 0:
-            S[S_MODE] = 3.0 if S[S_YAWDROP] != 0.0 else 2.0
-            return
-        thr = P[P_GFB]
-        mode = 0.0
-        for j in range(nu):
-            if S[S_ACTIVE + j] != 0.0 and 1.0 - aux[A_EST_GAIN + j] >= thr:
-                mode = 1.0
-                break
-        S[S_MODE] = mode
-        return
-    # a NaN (or inf − inf) among the estimates: numpy's semantics
-    dmax = 0.0
-    for j in range(nu):
-        gu = _npmax(aux[A_EST_GAIN + j], mg)
-        d = abs(gu - S[S_USED + j]) if S[S_ACTIVE + j] != 0.0 else 0.0
-        if j == 0:
-            dmax = d
-        elif d != d or dmax != dmax:
-            dmax = math.nan
-        elif d > dmax:
-            dmax = d
-    if dmax > tol:
-        for j in range(nu):
-            S[S_USED + j] = _npmax(aux[A_EST_GAIN + j], mg)
-        _rebuild(P, S)
-    _mode_without_est(P, S)
-
-
-@njit(cache=True)
-def _allocate(P, S, Fz, tx, ty, tz, out):
-    """Rotor commands for the body wrench [Fz, τx, τy, τz] into ``out[O_CMD:]`` (and ``S_U``),
-    clipped to the limits, with eq. 23's k̃ and ξ̂. With yaw dropped τz is ignored, or
-    (``yaw_secondary``) realised only in the null space of the kept rows and only as far as the
-    limits allow (``S_YAWFRAC``)."""
-    nu = int(P[P_NU])
-    if S[S_YAWDROP] != 0.0:
-        c, s = S[S_FC], S[S_FS]
-        w0, w1, w2, w3 = Fz, c * tx + s * ty, -s * tx + c * ty, 0.0
-        four = False
-    else:
-        w0, w1, w2, w3 = Fz, tx, ty, tz
-        four = True
-    for i in range(nu):  # zero rows for removed rotors
-        b = S_MFULL + 4 * i
-        acc = S[b] * w0 + S[b + 1] * w1 + S[b + 2] * w2
-        if four:
-            acc = acc + S[b + 3] * w3
-        S[S_UCMD + i] = acc
-    if S[S_HAS_NZ] != 0.0 and tz != 0.0:
-        # secondary yaw: u0 + λ n (τz − τz(u0)), λ ∈ [0, 1] the largest keeping every active
-        # command in its limits (u0's own excursions are left to the clip: λ never makes them
-        # worse)
-        bz = 0.0
-        for i in range(nu):
-            bz += S[S_BZ + i] * S[S_UCMD + i]
-        d = tz - bz
-        lam = 1.0
-        for i in range(nu):
-            y = S[S_NZ + i] * d
-            if y != 0.0:  # np.flatnonzero: NaN counts as non-zero
-                u0 = S[S_UCMD + i]
-                room = P[P_CMAX + i] - u0 if y > 0 else P[P_CMIN + i] - u0
-                lam = pmin(lam, pmax(0.0, room / y))
-        S[S_YAWFRAC] = lam
-        for i in range(nu):
-            S[S_UCMD + i] = S[S_UCMD + i] + lam * (S[S_NZ + i] * d)
-    same = True
-    for i in range(nu):
-        u = _npmin(_npmax(S[S_UCMD + i], P[P_CMIN + i]), P[P_CMAX + i])
-        S[S_U + i] = u
-        out[O_CMD + i] = u
-        if u != S[S_UCMD + i]:  # list == of the Python side: NaN never equal
-            same = False
-    if same:  # nothing saturated: k̃ = ĝ, ξ̂ = 0
-        for i in range(nu):
-            S[S_EQUIV + i] = S[S_UG + i]
-        S[S_XI] = 0.0
-        return
-    # eq. 23: a rotor that cannot reach its command acts as k̃ = ĝ u_applied / u_cmd;
-    # ξ̂ = max |1 − u_applied / u_cmd| over the active rotors
-    xi = 0.0
-    have = False
-    tot = 0.0
-    for i in range(nu):
-        if S[S_ACTIVE + i] != 0.0:
-            c = S[S_UCMD + i]
-            r = S[S_U + i] / c if abs(c) > 1e-9 else 1.0
-            dev = abs(1.0 - r)
-            if not have:
-                xi = dev
-                have = True
-            elif dev > xi:
-                xi = dev
-            tot += dev
-        else:
-            r = 0.0
-        S[S_EQUIV + i] = S[S_USED + i] * r
-    # np.max semantics: a NaN anywhere gives NaN; initial=0 (the deviations are ≥ 0 anyway)
-    S[S_XI] = math.nan if math.isnan(tot) else pmax(xi, 0.0)
-
-
-@njit(cache=True)
-def _trim_command(P, S, j, Fz):
-    """Rotor j's command for the wrench [Fz, 0, 0, 0] (weight only), clipped to its limits;
-    the state is not changed."""
-    # = row j of the allocation times [Fz, 0, 0, 0]: the zero entries add exact zeros
-    return _npmin(_npmax(S[S_MFULL + 4 * j] * Fz, P[P_CMIN + j]), P[P_CMAX + j])
-
-
-@njit(cache=True)
-def _trim_margin(P, S, Fz):
-    """Smallest distance of the trim allocation ([Fz, 0, 0, 0]) to the command limits, in units
-    of the mean trim thrust per active rotor: 0 means a rotor is already at a limit when only
-    the weight is carried. The state is not changed."""
-    nu = int(P[P_NU])
-    na = 0
-    for j in range(nu):
-        if S[S_ACTIVE + j] != 0.0:
-            na += 1
-    mean = Fz / max(na, 1)
-    if mean <= 0:
-        return 0.0
-    lo_min = 0.0
-    hi_min = 0.0
-    first = True
-    for j in range(nu):
-        if S[S_ACTIVE + j] != 0.0:
-            u = S[S_MFULL + 4 * j] * Fz  # _M @ [Fz, 0, 0(, 0)]: the zeros add exact zeros
-            lo = (u - P[P_CMIN + j]) / mean
-            hi = (P[P_CMAX + j] - u) / mean
-            if first:
-                lo_min, hi_min, first = lo, hi, False
-            else:
-                lo_min = _npmin(lo_min, lo)
-                hi_min = _npmin(hi_min, hi)
-    return pmin(lo_min, hi_min)
 
 
 @njit(cache=True)
@@ -916,7 +419,7 @@ def _reconfigure(P, S, t, aux):
     nu = int(P[P_NU])
     mx = aux[A_CLASS]
     for j in range(1, nu):
-        mx = pmax(mx, aux[A_CLASS + j])
+        mx = max(mx, aux[A_CLASS + j])
     S[S_MAXCLASS] = float(int(mx))
     if int(mx) >= 2:
         for j in range(nu):
@@ -927,12 +430,6 @@ def _reconfigure(P, S, t, aux):
     for j in range(nu):
         S[S_CLASSES + j] = aux[A_CLASS + j]
     _set_gains(P, S, aux)
-
-
-@njit(cache=True)
-def _eq24_rhs(cond, xi, demand):
-    """Right-hand side of eq. 24, cond(B) ξ̂ ‖demand‖ (ρ̃ read as 1/σ_min(B): module doc)."""
-    return cond * xi * demand
 
 
 @njit(cache=True)
@@ -1026,6 +523,15 @@ def step(P, S, meas, ref, aux, out) -> None:
     U0 = rax + kp0 * e0 + kd0 * (rvx - vx) + it0
     U1 = ray + kp1 * e1 + kd1 * (rvy - vy) + it1
     U2 = raz + kp2 * e2 + kd2 * (rvz - vz) + it2
+    # position DOB (ours, off at L = 0): ask for U − d̂
+    L = P[P_DOB]
+    dx = dy = dz = 0.0
+    if L > 0.0:
+        dx, dy, dz = dob_estimate(S, S_DOB, L, P[P_DOB_LIM], vx, vy, vz)
+        U0 -= dx
+        U1 -= dy
+        U2 -= dz
+    ffx = ffy = 0.0
     cy, sy = math.cos(yaw), math.sin(yaw)
     if not yaw_free:
         # feed-forward of the in-plane body force the tilted rotors' trim thrusts produced
@@ -1036,16 +542,28 @@ def step(P, S, meas, ref, aux, out) -> None:
         # slow spin in MuJoCo: a smaller position error, but larger roll/pitch tracking
         # errors after a failure and more tilt when no thrust margin is left; kept off)
         fx, fy = S[S_FLAT], S[S_FLAT + 1]
-        U0 -= (cy * fx - sy * fy) / m
-        U1 -= (sy * fx + cy * fy) / m
+        ffx = (cy * fx - sy * fy) / m
+        ffy = (sy * fx + cy * fy) / m
+        U0 -= ffx
+        U1 -= ffy
     psi_d = yaw if yaw_free else ref[R_YAW]
-    gz = pmax(U2 + grav, 0.2 * grav)  # never ask for less than 0.2 g upwards
+    gz = max(U2 + grav, 0.2 * grav)  # never ask for less than 0.2 g upwards
     UF = m * math.sqrt(U0 * U0 + U1 * U1 + gz * gz)
     cp, sp = math.cos(psi_d), math.sin(psi_d)
     st = P[P_SINMT]
     mt = P[P_MAXTILT]
-    phi_d = math.asin(pmin(pmax(m * (U0 * sp - U1 * cp) / UF, -st), st))
-    theta_d = pmin(pmax(math.atan((U0 * cp + U1 * sp) / gz), -mt), mt)
+    phi_d = math.asin(min(max(m * (U0 * sp - U1 * cp) / UF, -st), st))
+    theta_d = min(max(math.atan((U0 * cp + U1 * sp) / gz), -mt), mt)
+    if L > 0.0:
+        # the model acceleration of the command: thrust along the desired attitude plus the
+        # in-plane force the feed-forward expects; a limit (tilt, 0.2 g, a rotor clipped on
+        # the last step: ξ̂ > 0) freezes the DOB
+        ax_c, ay_c, az_c = tilt_acceleration(UF, m, grav, phi_d, theta_d, psi_d)
+        sphi = m * (U0 * sp - U1 * cp) / UF
+        frozen = (gz != U2 + grav or sphi > st or sphi < -st or abs(theta_d) >= mt
+                  or S[S_XI] > 0.0)
+        dob_update(S, S_DOB, L, P[P_DOB_LIM], dt, vx, vy, vz, dx, dy, dz, ax_c + ffx,
+                   ay_c + ffy, az_c, frozen)
     # η̇_d of roll, pitch: dirty derivative of φ_d, θ_d (time constant deriv_tau)
     if P[P_DTAU] > 0 and S[S_PREV_OK] != 0.0:
         a = P[P_DA]
@@ -1104,9 +622,9 @@ def step(P, S, meas, ref, aux, out) -> None:
     dm2 = A2 * (z2 - C2 * z12) + F2 - edd2 + C2 * zd2
     # sat(σ/boundary) against chattering; boundary = 0 is the paper's sgn
     if bl > 0:
-        sw0 = pmin(pmax(s0 / bl, -1.0), 1.0)
-        sw1 = pmin(pmax(s1 / bl, -1.0), 1.0)
-        sw2 = pmin(pmax(s2 / bl, -1.0), 1.0)
+        sw0 = min(max(s0 / bl, -1.0), 1.0)
+        sw1 = min(max(s1 / bl, -1.0), 1.0)
+        sw2 = min(max(s2 / bl, -1.0), 1.0)
     else:
         sw0, sw1, sw2 = _sign(s0), _sign(s1), _sign(s2)
     a0 = -dm0 - P[P_H] * (s0 + P[P_ALPHA] * sw0)
@@ -1117,7 +635,7 @@ def step(P, S, meas, ref, aux, out) -> None:
         c, s_ = S[S_FC], S[S_FS]
         a0, a1, a2 = c * a0 - s_ * a1, s_ * a0 + c * a1, 0.0
         h_alpha = P[P_HA2]
-        demand_norm = py_hypot(dm0, dm1)
+        demand_norm = math.hypot(dm0, dm1)
     else:
         h_alpha = P[P_HA3]
         demand_norm = math.sqrt(dm0 * dm0 + dm1 * dm1 + dm2 * dm2)
@@ -1154,94 +672,20 @@ def step(P, S, meas, ref, aux, out) -> None:
 # --- Python side: constants and initial state, state → events ---------------------------------
 
 
-def condition_number(B: np.ndarray) -> float:
-    """σ_max / σ_min of B (k, n), k ≤ n; inf if rank-deficient: ρ̂ ρ̃ of eq. 24 (NumPy's SVD)."""
-    sv = np.linalg.svd(B, compute_uv=False)
-    return float(sv[0] / sv[-1]) if sv.size and sv[-1] > 0 else math.inf
-
-
-def pack_allocator(params: NominalParams, weighting: str = "scaled",
-                   yaw_drop_fraction: float = 0.05, gain_fault_beta: float = 0.15,
-                   min_gain: float = 0.05, refresh_tol: float = 5e-3,
-                   yaw_secondary: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """``(P, S)`` with the allocation's slots filled (the controller's left zero): the
-    airframe's constants, the settings (module docstring) and the nominal allocation, all
-    rotors active and ĝ = 1. That allocation, its condition number and the rotated rows are
-    NumPy's (the bits the recorded traces start from); every rebuild in flight is the kernel's.
-    """
-    if weighting not in ("scaled", "paper"):
-        raise ConfigError(f"weighting must be 'scaled' or 'paper', got {weighting!r}",
-                          key="controller.gains.weighting")
-    B4 = np.asarray(params.B4, dtype=float)
-    if B4.shape[0] != 4:
-        raise ConfigError(f"params.B4 must have 4 rows, has shape {B4.shape}")
-    nu = B4.shape[1]
-    if nu > NU_MAX:
-        raise ConfigError(f"{nu} actuators, the law handles at most {NU_MAX}")
-    Jinv = np.linalg.inv(np.asarray(params.inertia, dtype=float))
-    pos = np.asarray(params.rotor_pos_b, dtype=float)
-    azimuth = np.arctan2(pos[:, 1], pos[:, 0])
-    P = np.zeros(P_N)
-    P[P_NU] = nu
-    P[P_M] = params.mass
-    P[P_GRAV] = params.gravity
-    P[P_PAPER] = 1.0 if weighting == "paper" else 0.0
-    P[P_YDF] = float(yaw_drop_fraction)
-    P[P_GFB] = float(gain_fault_beta)
-    P[P_MING] = float(min_gain)
-    P[P_RTOL] = float(refresh_tol)
-    P[P_YSEC] = 1.0 if yaw_secondary else 0.0
-    P[P_MG] = params.mass * params.gravity
-    for r in range(4):
-        P[P_B4 + r * NU_MAX : P_B4 + r * NU_MAX + nu] = B4[r]
-    P[P_CMIN : P_CMIN + nu] = np.asarray(params.ctrl_min, dtype=float)
-    P[P_CMAX : P_CMAX + nu] = np.asarray(params.ctrl_max, dtype=float)
-    P[P_AZ : P_AZ + nu] = azimuth
-    JB = Jinv @ B4[1:]
-    for r in range(3):
-        P[P_JB + r * NU_MAX : P_JB + r * NU_MAX + nu] = JB[r]
-    for i in range(nu):
-        angle = float(azimuth[i])
-        c, s = math.cos(angle), math.sin(angle)
-        P[P_FC + i], P[P_FS + i] = c, s
-        # Rᵀ, body (τx, τy) → the frame whose x lies on rotor i's arm (eq. 27)
-        R = np.array([[c, s], [-s, c]])
-        RB, RJB = R @ B4[1:3], R @ JB[:2]
-        for r in range(2):
-            b = i * 2 * NU_MAX + r * NU_MAX
-            P[P_RB + b : P_RB + b + nu] = RB[r]
-            P[P_RJB + b : P_RJB + b + nu] = RJB[r]
-
-    S = np.zeros(S_N)
-    act = np.ones(nu, dtype=bool)
-    g = np.ones(nu)
-    S[S_ACTIVE : S_ACTIVE + nu] = 1.0
-    S[S_FRAME_IDX] = -1.0
-    S[S_FC], S[S_FS] = math.cos(0.0), math.sin(0.0)
-    S[S_EST : S_EST + nu] = 1.0
-    S[S_EQUIV : S_EQUIV + nu] = 1.0
-    S[S_USED : S_USED + nu] = g
-    S[S_K] = 4
-    # the nominal allocation as _rebuild builds it, in NumPy (see above)
-    M = np.linalg.pinv(B4[:, act] * g[act]) if weighting == "scaled" else (
-        np.linalg.pinv(B4[:, act]) / g[act][:, None])
-    for i in range(nu):
-        S[S_MFULL + 4 * i : S_MFULL + 4 * i + 4] = M[i]
-    S[S_UG : S_UG + nu] = g
-    S[S_COND] = condition_number(JB[:, act] * g[act])
-    return P, S
-
-
 def pack(ctrl: BacksteppingSMC) -> tuple[np.ndarray, np.ndarray]:
     """``(P, S0)`` of a :class:`BacksteppingSMC`: its constants and the state after ``reset()``
     (nominal allocation, no event, integrators and filters at zero)."""
     if not isinstance(ctrl, BacksteppingSMC):
         raise TypeError(f"pack needs a BacksteppingSMC, got {type(ctrl).__name__}")
     g, p = ctrl.gains, ctrl.p
-    P, S = pack_allocator(p, weighting=g.weighting, yaw_drop_fraction=g.yaw_drop_fraction,
-                          yaw_secondary=g.yaw_rate_damping > 0)
+    P, S = np.zeros(P_N), np.zeros(S_N)
+    P[:P_ALLOC_N], S[:S_ALLOC_N] = pack_allocator(
+        p, weighting=g.weighting, yaw_drop_fraction=g.yaw_drop_fraction,
+        yaw_secondary=g.yaw_rate_damping > 0)
     nu = p.nu
     P[P_DT] = ctrl.dt
+    P[P_M] = p.mass
+    P[P_GRAV] = p.gravity
     P[P_J : P_J + 9] = ctrl.J.ravel()
     P[P_JINV : P_JINV + 9] = ctrl.Jinv.ravel()
     P[P_KP : P_KP + 3] = g.kp_pos
@@ -1264,6 +708,8 @@ def pack(ctrl: BacksteppingSMC) -> tuple[np.ndarray, np.ndarray]:
     P[P_SINMT] = ctrl._sin_max_tilt
     P[P_DA] = ctrl._deriv_a
     P[P_HASLAT] = 1.0 if ctrl._has_lateral else 0.0
+    P[P_DOB] = g.disturbance_observer
+    P[P_DOB_LIM] = g.dob_limit
     for r in range(2):
         P[P_BLAT + r * NU_MAX : P_BLAT + r * NU_MAX + nu] = ctrl._B_lat[r]
     return P, S

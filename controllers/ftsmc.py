@@ -22,12 +22,17 @@ Python and the compiled callback both run it. ``P`` (float64, ``P_N``)::
 
     0 .. CASCADE_N-1     cascade block of controllers.smc (constants, 6 channel blocks)
     F_D .. F_D+5         D bound per channel x, y, z, φ, θ, ψ (FTSMC.D)
+    F_DOB, F_DOB_LIM     position DOB bandwidth L (0: off) and clamp, m/s² (ours)
+    F_DT                 control period, s
 
-``S`` (float64, ``S_N`` = 12): the four desired-attitude filters of :mod:`controllers.smc`
-(φ̇_d, θ̇_d, φ̈_d, θ̈_d; ``prev, y, started`` each). The sliding variables are outputs only
-(telemetry), not state. ``out``: ``O_CMD..O_CMD+3`` the clipped wrench ``[Fz, τx, τy, τz]``,
-``O_RPY`` desired_rpy, ``O_TEL..O_TEL+5`` telemetry ``s_x, s_y, s_z, s_roll, s_pitch, s_yaw``.
-``t``, ``aux`` and the diagnosis are not read (FTSMC ignores knowledge and diag).
+``S`` (float64, ``S_N`` = 15): the four desired-attitude filters of :mod:`controllers.smc`
+(φ̇_d, θ̇_d, φ̈_d, θ̈_d; ``prev, y, started`` each), then ``S_DOB`` (3), the state ``z`` of the
+position disturbance observer (``disturbance_observer`` > 0; ``controllers/smc.py``,
+"position DOB": Chen et al., IEEE TIE 2000; not in the paper). The sliding variables are
+outputs only (telemetry), not state. ``out``: ``O_CMD..O_CMD+3`` the clipped wrench
+``[Fz, τx, τy, τz]``, ``O_RPY`` desired_rpy, ``O_TEL..O_TEL+5`` telemetry
+``s_x, s_y, s_z, s_roll, s_pitch, s_yaw``. ``t``, ``aux`` and the diagnosis are not read
+(FTSMC ignores knowledge and diag).
 """
 
 from __future__ import annotations
@@ -51,6 +56,7 @@ from controllers.smc import (
     K_CX,
     K_CY,
     K_CZ,
+    K_FZ_MAX,
     K_G,
     K_IXX,
     K_IYY,
@@ -60,9 +66,12 @@ from controllers.smc import (
     attitude_command,
     attitude_reference,
     channel_law,
+    check_dob,
     check_positive,
     check_range,
     clip_wrench,
+    dob_estimate,
+    dob_update,
     put,
     sensed_state,
     switching_code,
@@ -139,6 +148,12 @@ class FTSMCGains:
     attitude_derivative: Literal["zero", "rate", "filtered"] = "zero"
     #: s, time constant of the filtered derivative
     deriv_tau: float = field(default=0.02, metadata=rng(gt=0))
+    #: rad/s, bandwidth L of the position disturbance observer (ours, not in the paper:
+    #: ``controllers/smc.py``, "position DOB"); it holds the position after a loss that no
+    #: diagnosis reports. 0 (default): off, eq. 19 as printed
+    disturbance_observer: float = field(default=0.0, metadata=rng(ge=0, doc="rad/s, 0 = off"))
+    #: m/s², clamp of the disturbance estimate per world axis (anti-windup)
+    dob_limit: float = field(default=3.0, metadata=rng(gt=0, doc="m/s², per axis"))
 
 
 def _check_ratio(p: int, q: int, key: str) -> float:
@@ -173,6 +188,7 @@ class FTSMC(CascadeBase):
         switching_code(gains.switching, 1.0)  # name check first: clear message
         self.channels = self._group(gains, "pos") + self._group(gains, "att")
         self.D = triple(gains.D_pos, "D_pos") + triple(gains.D_att, "D_att")
+        check_dob(gains.disturbance_observer, gains.dob_limit, self.dt)
         self._bind()  # pack now: what the kernel cannot run is refused at construction
 
     @staticmethod
@@ -198,8 +214,12 @@ class FTSMC(CascadeBase):
 
 
 F_D = CASCADE_N
-P_N = F_D + 6
-S_N = CASCADE_S_N
+F_DOB = F_D + 6  # disturbance_observer (L, rad/s; 0 = off)
+F_DOB_LIM = F_D + 7  # dob_limit
+F_DT = F_D + 8  # control period, s
+P_N = F_D + 9
+S_DOB = CASCADE_S_N  # the position DOB's state z (3), zero after reset()
+S_N = CASCADE_S_N + 3
 
 
 def pack(ctrl: FTSMC) -> tuple[np.ndarray, np.ndarray]:
@@ -211,6 +231,9 @@ def pack(ctrl: FTSMC) -> tuple[np.ndarray, np.ndarray]:
         raise ConfigError(f"expected 6 D bounds, got {ctrl.D!r}", key="D")
     for j, v in enumerate(ctrl.D):
         put(P, F_D + j, v, "D_pos" if j < 3 else "D_att")
+    put(P, F_DOB, ctrl.gains.disturbance_observer, "disturbance_observer")
+    put(P, F_DOB_LIM, ctrl.gains.dob_limit, "dob_limit")
+    put(P, F_DT, ctrl.dt, "dt")
     return P, np.zeros(S_N)
 
 
@@ -231,9 +254,23 @@ def step(P: np.ndarray, S: np.ndarray, meas: np.ndarray, ref: np.ndarray, aux: n
     Ux, sx = channel_law(P, K_CX, x - xd, vx - vxd, axd, 0.0, 1.0, P[F_D], 0.0, 0.0)
     Uy, sy = channel_law(P, K_CY, y - yd, vy - vyd, ayd, 0.0, 1.0, P[F_D + 1], 0.0, 0.0)
     Uz, sz = channel_law(P, K_CZ, z - zd, vz - vzd, azd, 0.0, 1.0, P[F_D + 2], 0.0, 0.0)
+    # position DOB (ours, off at L = 0): the law asks for U − d̂
+    L = P[F_DOB]
+    dx = dy = dz = 0.0
+    if L > 0.0:
+        dx, dy, dz = dob_estimate(S, S_DOB, L, P[F_DOB_LIM], vx, vy, vz)
+        Ux -= dx
+        Uy -= dy
+        Uz -= dz
     # eq. 28 (with our tilt limit)
     psi_d = ref[R_YAW]
-    UF, phi_d, th_d, _, _, _ = attitude_command(P, Ux, Uy, Uz + P[K_G], psi_d)
+    az_req = Uz + P[K_G]
+    UF, phi_d, th_d, axl, ayl, azl = attitude_command(P, Ux, Uy, az_req, psi_d)
+    if L > 0.0:
+        # a limited command (tilt, minimum vertical force, thrust clip) freezes the DOB
+        frozen = axl != Ux or ayl != Uy or azl != az_req or P[K_FZ_MAX] < UF
+        dob_update(S, S_DOB, L, P[F_DOB_LIM], P[F_DT], vx, vy, vz, dx, dy, dz, axl, ayl,
+                   azl - P[K_G], frozen)
     dphi_d, dth_d, dpsi_d, ddphi_d, ddth_d, ddpsi_d = attitude_reference(P, S, phi_d, th_d, ref)
     # attitude loop, eq. 11: φ̈ = a1 θ̇ψ̇ + τx/Ixx (+Δf + d)
     tx, sphi = channel_law(P, K_CPHI, phi - phi_d, dphi - dphi_d, ddphi_d,

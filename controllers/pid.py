@@ -17,17 +17,12 @@ the reference (anti-windup on large steps).
 The law is written once, as :func:`step` (the one-law form of :mod:`controllers.template`):
 :meth:`CascadedPID.compute` and the compiled callback both run it. Output ``"wrench"``:
 ``out[O_CMD:O_CMD + 4]`` = [Fz, τx, τy, τz]; ``out[O_RPY:O_RPY + 3]`` = ``desired_rpy``;
-``out[O_TEL:O_TEL + 6]`` = ``telemetry`` (``telemetry_names``). Its arithmetic keeps CPython's
-float semantics, so the traces recorded when the law was a Python ``compute`` are reproduced
-bit for bit:
-
-* Python's ``min``/``max`` of two floats are not IEEE ``fmin``/``fmax`` (a NaN argument is
-  returned or skipped depending on its position): :func:`~controllers.compiled._pymath.pmin`,
-  :func:`~controllers.compiled._pymath.pmax` reproduce them;
-* ``math.hypot`` in CPython is not libm's ``hypot`` (it is CPython's own correctly rounded
-  ``vector_norm``; numba calls libm, which differs in the last bit in ≈ 0.5 % of cases):
-  :func:`~controllers.compiled._pymath.py_hypot` is CPython 3.11's algorithm (the project's
-  interpreter; 3.12 rewrote it with ``fma``, which may round differently in rare cases).
+``out[O_TEL:O_TEL + 6]`` = ``telemetry`` (``telemetry_names``). ``min``/``max`` are numba's,
+which follow Python's rule for two floats (the second argument only when strictly smaller /
+larger, so a NaN is returned or skipped depending on its position), not IEEE ``fmin``/``fmax``.
+``math.hypot`` is numba's, i.e. libm's ``hypot``, not CPython's correctly rounded
+``vector_norm``: they differ in the last bit for ≈ 0.5 % of inputs, which moved no shipped
+scenario's trace by more than 4e-15 (``docs/performance.md``, "One copy of each law").
 
 Parameter vector ``P`` (float64, ``P_N``), made by :func:`pack`:
 
@@ -50,10 +45,13 @@ P_KI_RATE      3     ki_rate
 P_I_RATE_LIM   1     i_rate_limit
 P_TMAX         1     tan(radians(max_tilt_deg))
 P_MAX_RATE     1     max_rate
+P_DOB          1     disturbance_observer, the position DOB's bandwidth L (0: off)
+P_DOB_LIM      1     dob_limit, m/s²
 =============  ====  ==============================================
 
 State vector ``S`` (float64, ``S_N``): ``S_I_POS`` (3) the position integrator ``i_pos``,
-``S_I_RATE`` (3) the rate integrator ``i_rate``; both zero after ``reset()``.
+``S_I_RATE`` (3) the rate integrator ``i_rate``, ``S_DOB`` (3) the state ``z`` of the position
+disturbance observer (``controllers/smc.py``, "position DOB"); all zero after ``reset()``.
 """
 
 from __future__ import annotations
@@ -64,7 +62,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from controllers.compiled._pymath import pmax, pmin, py_hypot
+from controllers.smc import check_dob, dob_estimate, dob_update
 from uav_mj.config import rng
 from uav_mj.control import KernelController
 from uav_mj.control.controller import ControllerContext
@@ -101,6 +99,12 @@ class PIDGains:
     i_rate_limit: float = field(default=60.0, metadata=rng(ge=0, doc="rad/s², per axis"))
     max_tilt_deg: float = field(default=35.0, metadata=rng(gt=0, lt=90))
     max_rate: float = field(default=6.0, metadata=rng(gt=0, doc="rad/s"))
+    #: rad/s, bandwidth L of the position disturbance observer (ours: ``controllers/smc.py``,
+    #: "position DOB"); the integrator above is too slow to hold the position through a rotor
+    #: loss that no diagnosis reports (docs/seed002.md, "Holding position"). 0 (default): off
+    disturbance_observer: float = field(default=0.0, metadata=rng(ge=0, doc="rad/s, 0 = off"))
+    #: m/s², clamp of the disturbance estimate per world axis (anti-windup)
+    dob_limit: float = field(default=3.0, metadata=rng(gt=0, doc="m/s², per axis"))
 
 
 class CascadedPID(KernelController):
@@ -120,6 +124,7 @@ class CascadedPID(KernelController):
         self.I = [float(v) for v in np.diag(p.inertia)]
         self.dt = ctx.dt
         self.f_max = float(p.B4[0] @ p.ctrl_max)
+        check_dob(gains.disturbance_observer, gains.dob_limit, self.dt)
         self.reset()
 
     @property
@@ -149,11 +154,14 @@ P_KI_RATE = 24
 P_I_RATE_LIM = 27
 P_TMAX = 28
 P_MAX_RATE = 29
-P_N = 30
+P_DOB = 30
+P_DOB_LIM = 31
+P_N = 32
 
 S_I_POS = 0
 S_I_RATE = 3
-S_N = 6
+S_DOB = 6
+S_N = 9
 
 
 def pack(ctrl: CascadedPID) -> tuple[np.ndarray, np.ndarray]:
@@ -179,6 +187,8 @@ def pack(ctrl: CascadedPID) -> tuple[np.ndarray, np.ndarray]:
     # evaluated once here with Python's math, not every step (the same value)
     P[P_TMAX] = math.tan(math.radians(g.max_tilt_deg))
     P[P_MAX_RATE] = g.max_rate
+    P[P_DOB] = g.disturbance_observer
+    P[P_DOB_LIM] = g.dob_limit
     return P, np.zeros(S_N)
 
 
@@ -203,27 +213,37 @@ def step(P, S, meas, ref, aux, out) -> None:
     zone = P[P_I_POS_ZONE]
     # anti-windup: integrate only within i_pos_zone of the reference, clamp to ±i_pos_limit
     if abs(ex) < zone:
-        S[S_I_POS] = pmin(lim, pmax(-lim, S[S_I_POS] + P[P_KI_POS] * ex * dt))
+        S[S_I_POS] = min(lim, max(-lim, S[S_I_POS] + P[P_KI_POS] * ex * dt))
     if abs(ey) < zone:
-        S[S_I_POS + 1] = pmin(lim, pmax(-lim, S[S_I_POS + 1] + P[P_KI_POS + 1] * ey * dt))
+        S[S_I_POS + 1] = min(lim, max(-lim, S[S_I_POS + 1] + P[P_KI_POS + 1] * ey * dt))
     if abs(ez) < zone:
-        S[S_I_POS + 2] = pmin(lim, pmax(-lim, S[S_I_POS + 2] + P[P_KI_POS + 2] * ez * dt))
+        S[S_I_POS + 2] = min(lim, max(-lim, S[S_I_POS + 2] + P[P_KI_POS + 2] * ez * dt))
     ax = rax + P[P_KP_POS] * ex + P[P_KD_POS] * (rvx - vx) + S[S_I_POS]
     ay = ray + P[P_KP_POS + 1] * ey + P[P_KD_POS + 1] * (rvy - vy) + S[S_I_POS + 1]
     az = raz + P[P_KP_POS + 2] * ez + P[P_KD_POS + 2] * (rvz - vz) + S[S_I_POS + 2]
+    # position DOB (ours, off at L = 0): ask for a_d − d̂
+    L = P[P_DOB]
+    dx = dy = dz = 0.0
+    if L > 0.0:
+        dx, dy, dz = dob_estimate(S, S_DOB, L, P[P_DOB_LIM], vx, vy, vz)
+        ax -= dx
+        ay -= dy
+        az -= dz
     # limit the tilt the horizontal demand implies (the vertical part never below 0.2 g)
     grav = P[P_GRAV]
-    azg = pmax(az + grav, 0.2 * grav)
+    azg = max(az + grav, 0.2 * grav)
     tmax = P[P_TMAX]
-    h = py_hypot(ax, ay)
+    h = math.hypot(ax, ay)
+    limited = azg != az + grav
     if h > tmax * azg:
         s = tmax * azg / h
         ax, ay = ax * s, ay * s
+        limited = True
     yaw_d = ref[R_YAW]
     cy, sy = math.cos(yaw_d), math.sin(yaw_d)
     norm = math.sqrt(ax * ax + ay * ay + azg * azg)
     # seed 002 eq. 28 with accelerations (Ux = ax, ...)
-    roll_d = math.asin(pmax(-1.0, pmin(1.0, (ax * sy - ay * cy) / norm)))
+    roll_d = math.asin(max(-1.0, min(1.0, (ax * sy - ay * cy) / norm)))
     pitch_d = math.atan2(ax * cy + ay * sy, azg)
     roll, pitch, yaw = meas[M_EULER], meas[M_EULER + 1], meas[M_EULER + 2]
     # thrust along the measured body z: project m (a_d + g e_z), clipped to [0, f_max]
@@ -233,7 +253,12 @@ def step(P, S, meas, ref, aux, out) -> None:
     zb1 = cr * sp * syaw - sr * cyaw
     zb2 = cr * cp
     fz = P[P_M] * (ax * zb0 + ay * zb1 + azg * zb2)
-    fz = pmin(pmax(fz, 0.0), P[P_FMAX])
+    if L > 0.0:
+        # the commanded acceleration after the limits; a limit freezes the DOB
+        frozen = limited or fz > P[P_FMAX] or fz < 0.0
+        dob_update(S, S_DOB, L, P[P_DOB_LIM], dt, vx, vy, vz, dx, dy, dz, ax, ay, azg - grav,
+                   frozen)
+    fz = min(max(fz, 0.0), P[P_FMAX])
 
     # --- attitude P (yaw error wrapped) → desired body rates, limited to ±max_rate
     e_r = roll_d - roll
@@ -242,16 +267,16 @@ def step(P, S, meas, ref, aux, out) -> None:
     mr = P[P_MAX_RATE]
     yaw_rate = ref[R_YAW_RATE]
     # Euler-rate demand mapped to body rates (small-angle T⁻¹ ≈ I, plus the yaw coupling)
-    pd = pmin(mr, pmax(-mr, P[P_KP_ATT] * e_r)) - sp * (yaw_rate)
-    qd = pmin(mr, pmax(-mr, P[P_KP_ATT + 1] * e_p))
-    rd = pmin(mr, pmax(-mr, P[P_KP_ATT + 2] * e_y + yaw_rate))
+    pd = min(mr, max(-mr, P[P_KP_ATT] * e_r)) - sp * (yaw_rate)
+    qd = min(mr, max(-mr, P[P_KP_ATT + 1] * e_p))
+    rd = min(mr, max(-mr, P[P_KP_ATT + 2] * e_y + yaw_rate))
     # --- rate PI (integrator clamped to ±i_rate_limit): τ = I (k_p e_ω + k_i ∫e_ω) + ω × Iω
     p, q, r = meas[M_OMEGA], meas[M_OMEGA + 1], meas[M_OMEGA + 2]
     lim = P[P_I_RATE_LIM]
     ep, eq, er = pd - p, qd - q, rd - r
-    S[S_I_RATE] = pmin(lim, pmax(-lim, S[S_I_RATE] + P[P_KI_RATE] * ep * dt))
-    S[S_I_RATE + 1] = pmin(lim, pmax(-lim, S[S_I_RATE + 1] + P[P_KI_RATE + 1] * eq * dt))
-    S[S_I_RATE + 2] = pmin(lim, pmax(-lim, S[S_I_RATE + 2] + P[P_KI_RATE + 2] * er * dt))
+    S[S_I_RATE] = min(lim, max(-lim, S[S_I_RATE] + P[P_KI_RATE] * ep * dt))
+    S[S_I_RATE + 1] = min(lim, max(-lim, S[S_I_RATE + 1] + P[P_KI_RATE + 1] * eq * dt))
+    S[S_I_RATE + 2] = min(lim, max(-lim, S[S_I_RATE + 2] + P[P_KI_RATE + 2] * er * dt))
     Ix, Iy, Iz = P[P_I], P[P_I + 1], P[P_I + 2]
     # gyroscopic term ω × Iω
     gx = q * r * (Iz - Iy)

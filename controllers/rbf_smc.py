@@ -32,13 +32,10 @@ Choices (ours):
 
 The law is written once, in :func:`step` (a :class:`~uav_mj.control.KernelController`): the
 Python and the compiled callback both run it. The weights W and the hidden layers h of the six
-networks are kernel state. Two details keep the traces recorded before the law was compiled
-once (when it was Python 3.11 code) bit for bit:
+networks are kernel state. ``‖ξ − c‖²`` is written ``d * d``; the law was once a Python copy
+whose traces this changes only in the last bit (libm's ``pow(x, 2.0)`` is not always ``x·x``).
+The sum below keeps one detail of that copy:
 
-* ``(ξ − c)**2`` in Python is libm's ``pow(|ξ − c|, 2.0)``, which is *not* always ``x·x``
-  (glibc's pow differs in the last bit for ≈ 0.1 % of arguments), while numba turns a literal
-  ``** 2`` into a multiplication. The exponent is therefore read from ``P[B_TWO]`` = 2.0 at run
-  time, so numba calls the same libm ``pow``.
 * ``Σ w_j h_j`` is summed left to right from ``0.0``, as Python 3.11's ``sum()`` did (Python
   ≥ 3.12 sums floats with compensation).
 
@@ -47,7 +44,6 @@ once (when it was Python 3.11 code) bit for bit:
     0 .. CASCADE_N-1     cascade block of controllers.smc (constants, 6 channel blocks)
     B_KL, B_KQ, B_KW     drag_linear, drag_quadratic, drag_angular (3 each)
     B_DT                 control period dt (the Euler step of the weights)
-    B_TWO                2.0, the exponent of (ξ − c)**2 (see above)
     B_N                  n, centres per network
     B_NET + i·(NET_HDR + n)   network i (x, y, z, φ, θ, ψ): NET_INV_E (1/e_scale),
                          NET_INV_V (1/v_scale), NET_INV2B2 (1/(2 b_w²)), NET_GAMMA (γ),
@@ -242,8 +238,7 @@ B_KL = CASCADE_N
 B_KQ = B_KL + 3
 B_KW = B_KQ + 3
 B_DT = B_KW + 3
-B_TWO = B_DT + 1
-B_N = B_TWO + 1
+B_N = B_DT + 1
 B_NET = B_N + 1
 # network block header, then the n centres
 NET_INV_E = 0
@@ -291,7 +286,6 @@ def pack(ctrl: RBFSMC) -> tuple[np.ndarray, np.ndarray]:
         for j in range(3):
             put(P, o + j, vals[j], name)
     put(P, B_DT, ctrl.dt, "dt")
-    P[B_TWO] = 2.0
     P[B_N] = n
     for i, net in enumerate(nets):
         p = B_NET + i * (NET_HDR + n)
@@ -322,14 +316,15 @@ def _output(P: np.ndarray, S: np.ndarray, i: int, e: float, de: float) -> float:
     n = int(P[B_N])
     p = B_NET + i * (NET_HDR + n)
     s = S_NET + 2 * i * n
-    two = P[B_TWO]  # pow(·, 2.0) from libm, not x·x (module docstring)
     xe = e * P[p + NET_INV_E]
     xv = de * P[p + NET_INV_V]
     k = P[p + NET_INV2B2]
     acc = 0.0  # left to right from 0.0 (module docstring)
     for j in range(n):
         c = P[p + NET_C + j]
-        h = math.exp(-((xe - c) ** two + (xv - c) ** two) * k)
+        de_ = xe - c
+        dv = xv - c
+        h = math.exp(-(de_ * de_ + dv * dv) * k)
         S[s + n + j] = h
         acc += S[s + j] * h
     return acc

@@ -1,8 +1,8 @@
 """A Python handle on seed 001's reconfigurable control allocation (§3.2, eqs. 20–27).
 
 The allocation is part of the backstepping SMC's law and is written once, as ``@njit``
-functions in :mod:`controllers.backstepping` (its module docstring, "Reconfigurable allocation",
-documents the modes, eq. 22's two weightings, eq. 23 and our reading of eq. 24).
+functions in :mod:`controllers.reconfig_law` (its module docstring documents the modes, eq. 22's
+two weightings, eq. 23 and our reading of eq. 24); :mod:`controllers.backstepping` flies them.
 :class:`ReconfigAllocator` calls those functions on a state of that law's layout: its own
 (``ReconfigAllocator(params, ...)``, to study the allocation alone) or a controller's
 (``BacksteppingSMC.alloc``, which reads and, through the methods, changes the state that
@@ -13,9 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.backstepping import (
+from controllers.reconfig_law import (
     MODES,
-    O_CMD,
     P_GFB,
     P_MING,
     P_PAPER,
@@ -23,6 +22,7 @@ from controllers.backstepping import (
     P_YDF,
     P_YSEC,
     S_ACTIVE,
+    S_ALLOC_N,
     S_COND,
     S_EQUIV,
     S_EST,
@@ -31,7 +31,6 @@ from controllers.backstepping import (
     S_FRAME_ANGLE,
     S_FS,
     S_MODE,
-    S_NEV,
     S_NFAILED,
     S_U,
     S_UCMD,
@@ -50,7 +49,7 @@ from controllers.backstepping import (
     condition_number,
     pack_allocator,
 )
-from uav_mj.control.layout import A_EST_GAIN, AUX_N, OUT_N
+from uav_mj.control.layout import A_EST_GAIN, AUX_N, O_CMD, OUT_N
 from uav_mj.errors import ConfigError
 from uav_mj.params import NominalParams
 
@@ -75,7 +74,7 @@ def stability_criterion(B_att: np.ndarray | None, xi_hat: float, h_alpha_norm: f
 class ReconfigAllocator:
     """Seed 001 reconfiguring allocator: healthy / gain fault / rotor off / yaw dropped.
 
-    Parameters (the allocator settings of :mod:`controllers.backstepping`)
+    Parameters (the allocator settings of :mod:`controllers.reconfig_law`)
     ----------
     params : NominalParams
         Nominal airframe (``B4``, ``ctrl_min/max``, ``inertia``, ``rotor_pos_b``, mass).
@@ -148,7 +147,7 @@ class ReconfigAllocator:
     # -- state ---------------------------------------------------------------------------------
     def reset(self) -> None:
         """Back to the nominal allocation (the allocator's part of the state only)."""
-        self._S[S_ACTIVE:S_NEV] = self._S0[S_ACTIVE:S_NEV]
+        self._S[:S_ALLOC_N] = self._S0[:S_ALLOC_N]
 
     def _vec(self, offset: int) -> np.ndarray:
         return self._S[offset:offset + self.nu].copy()

@@ -47,8 +47,13 @@ Python and the compiled callback both run it. :func:`reaching_time` is an analys
     G_D0 .. +3           bounds.D (zeros for knowledge "none")
     G_KL, G_KQ, G_KW     drag_linear, drag_quadratic, drag_angular (3 each)
     G_B4 .. +4·NU_MAX    B4, row-major with row stride NU_MAX (first nu columns used)
+    G_DOB, G_DOB_LIM     position DOB bandwidth L (0: off) and clamp, m/s² (ours)
+    G_DT                 control period, s
 
-``S`` (float64, ``S_N`` = 12): the four desired-attitude filters of :mod:`controllers.smc`.
+``S`` (float64, ``S_N`` = 15): the four desired-attitude filters of :mod:`controllers.smc`,
+then ``S_DOB`` (3), the state ``z`` of the position disturbance observer
+(``disturbance_observer`` > 0; ``controllers/smc.py``, "position DOB": Chen et al., IEEE TIE
+2000; not in the paper; it needs no knowledge and reads no diagnosis).
 ``out``: ``O_CMD..O_CMD+3`` the clipped wrench, ``O_RPY`` desired_rpy, ``O_TEL..O_TEL+9``
 telemetry ``s_x … s_yaw, rho_z, rho_roll, rho_pitch, rho_yaw``. The fault truth (oracle) and
 the diagnosis (estimated) are read from ``aux`` (:mod:`uav_mj.control.layout`).
@@ -75,6 +80,7 @@ from controllers.smc import (
     K_CX,
     K_CY,
     K_CZ,
+    K_FZ_MAX,
     K_G,
     K_IXX,
     K_IYY,
@@ -85,8 +91,11 @@ from controllers.smc import (
     attitude_command,
     attitude_reference,
     channel_law,
+    check_dob,
     check_positive,
     clip_wrench,
+    dob_estimate,
+    dob_update,
     put,
     pymax,
     pymin,
@@ -174,6 +183,12 @@ class RGFTSMCGains:
     attitude_derivative: Literal["zero", "rate", "filtered"] = "zero"
     #: s
     deriv_tau: float = field(default=0.02, metadata=rng(gt=0))
+    #: rad/s, bandwidth L of the position disturbance observer (ours, not in the paper:
+    #: ``controllers/smc.py``, "position DOB"); it holds the position after a loss that no
+    #: diagnosis reports (knowledge "none"). 0 (default): off, eqs. 34–39 as printed
+    disturbance_observer: float = field(default=0.0, metadata=rng(ge=0, doc="rad/s, 0 = off"))
+    #: m/s², clamp of the disturbance estimate per world axis (anti-windup)
+    dob_limit: float = field(default=3.0, metadata=rng(gt=0, doc="m/s², per axis"))
 
 
 def reaching_time(
@@ -297,6 +312,7 @@ class RGFTSMC(CascadeBase):
         for name, v in (("bounds.F", self.F0), ("bounds.D", self.D0)):
             if min(v) < 0.0:
                 raise ConfigError(f"must be ≥ 0, got {v!r}", key=name)
+        check_dob(g.disturbance_observer, g.dob_limit, self.dt)
         self._bind()  # pack now: what the kernel cannot run is refused at construction
 
     @staticmethod
@@ -328,8 +344,12 @@ G_KL = G_D0 + 4
 G_KQ = G_KL + 3
 G_KW = G_KQ + 3
 G_B4 = G_KW + 3
-P_N = G_B4 + 4 * NU_MAX
-S_N = CASCADE_S_N
+G_DOB = G_B4 + 4 * NU_MAX  # disturbance_observer (L, rad/s; 0 = off)
+G_DOB_LIM = G_DOB + 1  # dob_limit
+G_DT = G_DOB + 2  # control period, s
+P_N = G_DOB + 3
+S_DOB = CASCADE_S_N  # the position DOB's state z (3), zero after reset()
+S_N = CASCADE_S_N + 3
 
 
 def pack(ctrl: RGFTSMC) -> tuple[np.ndarray, np.ndarray]:
@@ -362,6 +382,9 @@ def pack(ctrl: RGFTSMC) -> tuple[np.ndarray, np.ndarray]:
     for j in range(4):
         for i in range(nu):
             put(P, G_B4 + j * NU_MAX + i, B4[j, i], "B4")
+    put(P, G_DOB, ctrl.gains.disturbance_observer, "disturbance_observer")
+    put(P, G_DOB_LIM, ctrl.gains.dob_limit, "dob_limit")
+    put(P, G_DT, ctrl.dt, "dt")
     return P, np.zeros(S_N)
 
 
@@ -447,9 +470,23 @@ def step(P: np.ndarray, S: np.ndarray, meas: np.ndarray, ref: np.ndarray, aux: n
     ay, sy = channel_law(P, K_CY, y - yd, vy - vyd, ayd, fy, 1.0, 0.0, 0.0, 0.0)
     Dz = D0 + F0 / m if P[G_KNOW] != KN_ORACLE else 0.0
     az, sz = channel_law(P, K_CZ, z - zd, vz - vzd, azd, fz, 1.0, Dz, 0.0, 0.0)
+    # position DOB (ours, off at L = 0): the law asks for U − d̂
+    L = P[G_DOB]
+    dx = dy = dz = 0.0
+    if L > 0.0:
+        dx, dy, dz = dob_estimate(S, S_DOB, L, P[G_DOB_LIM], vx, vy, vz)
+        ax -= dx
+        ay -= dy
+        az -= dz
     psi_d = ref[R_YAW]
-    T, phi_d, th_d, _, _, _ = attitude_command(P, ax, ay, az, psi_d)
+    T, phi_d, th_d, axl, ayl, azl = attitude_command(P, ax, ay, az, psi_d)
     u1 = (T - f1) / (1.0 - rho0)  # eqs. 36–37: divide by (1 − ρ1), remove the bias f1
+    if L > 0.0:
+        # model acceleration ẍ = f + u of the limited command; a limit (tilt, minimum vertical
+        # force, thrust clip) freezes the DOB
+        frozen = axl != ax or ayl != ay or azl != az or u1 > P[K_FZ_MAX] or u1 < 0.0
+        dob_update(S, S_DOB, L, P[G_DOB_LIM], P[G_DT], vx, vy, vz, dx, dy, dz, axl + fx,
+                   ayl + fy, azl + fz, frozen)
     dphi_d, dth_d, dpsi_d, ddphi_d, ddth_d, ddpsi_d = attitude_reference(P, S, phi_d, th_d, ref)
     # attitude, eqs. 12, 27, 28
     Ixx, Iyy, Izz = P[K_IXX], P[K_IYY], P[K_IZZ]

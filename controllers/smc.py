@@ -95,8 +95,11 @@ __all__ = [
     "channel_law",
     "channel_reaching",
     "channel_surface",
+    "check_dob",
     "check_positive",
     "check_range",
+    "dob_estimate",
+    "dob_update",
     "exponential_reaching_time",
     "ftsmc_reaching_time",
     "gftsm_settling_time",
@@ -111,6 +114,7 @@ __all__ = [
     "switching_code",
     "theta",
     "thrust_and_attitude",
+    "tilt_acceleration",
     "triple",
     "wrap",
 ]
@@ -764,6 +768,83 @@ def pymax(a: float, b: float) -> float:
 def pymin(a: float, b: float) -> float:
     """Python's ``min(a, b)``."""
     return b if b < a else a
+
+
+# --------------------------------------------------------------------------- position DOB
+#
+# Position disturbance observer (ours, an option of every cascade with a position loop: FTSMC,
+# RGFTSMC, the PID and the backstepping SMC's outer loop; off by default). It is the linear
+# disturbance observer of Chen, Ballance, Gawthrop & O'Reilly, "A nonlinear disturbance observer
+# for robotic manipulators", IEEE Transactions on Industrial Electronics 47(4), 2000 (its
+# observer with the linear choice p(v) = L v, a constant gain), on each world axis of the
+# translational dynamics ``v̇ = a + d``: ``a`` is the acceleration the law *commanded*, after
+# its tilt and thrust limits (the limited U of seed 002 eq. 28 plus the law's own model
+# terms), ``d`` everything else (a thrust loss no diagnosis reports, the in-plane force of a
+# tilted rotor pair, the lag of the attitude loop, drag the model lacks). With the auxiliary
+# state ``z`` (3 floats per controller, ``S[o:o + 3]``)
+#
+#     d̂ = z + L v,    ż = −L (d̂ + a)    ⇒    d̂̇ = L (v̇ − a − d̂) = L (d − d̂),
+#
+# so d̂ follows a constant d with the time constant 1/L and no differentiation of the measured
+# velocity; the law then asks for ``U − d̂``. Because ``a`` is the *commanded* acceleration, a
+# steady state has d̂ = −a = d exactly and the law's own term U_law(e, ė) = 0: the position
+# error goes to zero whatever d is made of (the DOB is integral action on the law's output,
+# U = (1 + L/s) U_law − L v in Laplace terms). Anti-windup (ours): d̂ is clamped to ±``lim``
+# per axis, and ``z`` is frozen on a step whose command hit a limit (tilt, minimum vertical
+# force, thrust), so a saturated command does not charge the estimate with what the vehicle
+# cannot do. ``L = 0`` never calls these functions: the laws fly as printed.
+
+
+@njit(cache=True)
+def _clamp(x: float, lim: float) -> float:
+    return lim if x > lim else (-lim if x < -lim else x)
+
+
+@njit(cache=True)
+def dob_estimate(S: np.ndarray, o: int, L: float, lim: float, vx: float, vy: float,
+                 vz: float) -> tuple[float, float, float]:
+    """``d̂ = z + L v`` per world axis (m/s²), clamped to ±``lim``; the state at ``S[o:o+3]``."""
+    return (_clamp(S[o] + L * vx, lim), _clamp(S[o + 1] + L * vy, lim),
+            _clamp(S[o + 2] + L * vz, lim))
+
+
+@njit(cache=True)
+def dob_update(S: np.ndarray, o: int, L: float, lim: float, dt: float, vx: float, vy: float,
+               vz: float, dx: float, dy: float, dz: float, ax: float, ay: float, az: float,
+               frozen: bool) -> None:
+    """One forward-Euler step of ``ż = −L (d̂ + a)`` after the control (``a``: the commanded
+    world acceleration, m/s², after the limits; ``d̂`` this step's :func:`dob_estimate`); ``z``
+    kept so that ``z + L v`` stays within ±``lim``; nothing while ``frozen`` (anti-windup)."""
+    if frozen:
+        return
+    zx = S[o] - dt * L * (dx + ax)
+    zy = S[o + 1] - dt * L * (dy + ay)
+    zz = S[o + 2] - dt * L * (dz + az)
+    S[o] = _clamp(zx + L * vx, lim) - L * vx
+    S[o + 1] = _clamp(zy + L * vy, lim) - L * vy
+    S[o + 2] = _clamp(zz + L * vz, lim) - L * vz
+
+
+@njit(cache=True)
+def tilt_acceleration(thrust: float, mass: float, grav: float, phi: float, theta: float,
+                      psi: float) -> tuple[float, float, float]:
+    """World acceleration ``(thrust/m) R(φ, θ, ψ) e_z − g e_z`` of a thrust along the body z
+    axis of the ZYX attitude (φ, θ, ψ): what a commanded thrust and attitude ask for."""
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    k = thrust / mass
+    return (k * (cf * st * cp + sf * sp), k * (cf * st * sp - sf * cp), k * cf * ct - grav)
+
+
+def check_dob(bandwidth: float, limit: float, dt: float) -> None:
+    """ConfigError unless ``0 ≤ bandwidth`` with ``bandwidth·dt < 1`` (forward Euler) and
+    ``limit > 0``, all finite."""
+    if not (math.isfinite(bandwidth) and bandwidth >= 0.0 and bandwidth * dt < 1.0):
+        raise ConfigError(f"must be ≥ 0 and < 1/dt = {1.0 / dt:g} rad/s, got {bandwidth!r}",
+                          key="controller.gains.disturbance_observer")
+    if not (math.isfinite(limit) and limit > 0.0):
+        raise ConfigError(f"must be > 0 (m/s²), got {limit!r}", key="controller.gains.dob_limit")
 
 
 # --------------------------------------------------------------------------- gain checks (Python)

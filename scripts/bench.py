@@ -147,6 +147,7 @@ def compiled_recorder_share(sc, repeats: int = 3) -> tuple[float, float]:
     share of the flight, from the same flight flown with the recorder switched off (the
     kernel's sample capacity set to 0) and on."""
     from uav_mj import fastpath
+    from uav_mj.fastpath.slot import C_NMAX
 
     sim = Simulation(with_backend(sc, "compiled"))
     fastpath.warm(sim)
@@ -159,12 +160,12 @@ def compiled_recorder_share(sc, repeats: int = 3) -> tuple[float, float]:
         return best
 
     full = per_step()
-    n_max = int(sim._fast.cfg[fastpath.C_NMAX])
-    sim._fast.cfg[fastpath.C_NMAX] = 0
+    n_max = int(sim._fast.cfg[C_NMAX])
+    sim._fast.cfg[C_NMAX] = 0
     try:
         bare = per_step()
     finally:
-        sim._fast.cfg[fastpath.C_NMAX] = n_max
+        sim._fast.cfg[C_NMAX] = n_max
     return full - bare, (full - bare) / full
 
 
@@ -200,6 +201,12 @@ def flight_cases(duration: float) -> list[tuple[str, object]]:
             duration=duration,
         )
         cases.append(("tilted_hex · bsmc + EKF bank 500 Hz · S001 flight", sc))
+        # the joint diagnoser of all rotors (controllers/observers/joint.py) in the bank's place
+        sc = load_scenario(
+            p, ["output.rrd=false", 'observer.name="joint_ekf"', "observer.gains={}"],
+            duration=duration,
+        )
+        cases.append(("tilted_hex · bsmc + joint diagnoser 1 kHz · S001 flight", sc))
     return cases
 
 
@@ -223,17 +230,51 @@ def rotorpy_line(python: str | None, ours: dict[str, float]) -> str:
     return line
 
 
+def gym_steps_per_s(
+    env_id: str, num_envs: int = 1, mode: str = "sync", steps: int = 2000, frame_skip: int = 10
+) -> dict[str, float]:
+    """Environment steps per second of a uav_mj.gym id (README "Gymnasium"), one env or a
+    vector of ``num_envs``; the action holds the hover command (small seeded noise), so the
+    episodes run to their truncation and the resets are counted in."""
+    import gymnasium
+
+    import uav_mj.gym  # noqa: F401  (registers the ids)
+
+    if num_envs == 1:
+        env = gymnasium.make(env_id, frame_skip=frame_skip)
+        hover = env.unwrapped.normalise(env.unwrapped.sim.params.hover_ctrl)
+    else:
+        env = gymnasium.make_vec(env_id, num_envs=num_envs, vectorization_mode=mode,
+                                 frame_skip=frame_skip)
+        probe = gymnasium.make(env_id)
+        hover = np.tile(probe.unwrapped.normalise(probe.unwrapped.sim.params.hover_ctrl),
+                        (num_envs, 1))
+        probe.close()
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        out = env.step(hover + 0.02 * rng.standard_normal(hover.shape))
+        if num_envs == 1 and (out[2] or out[3]):
+            env.reset()
+    wall = time.perf_counter() - t0
+    env.close()
+    n = steps * num_envs
+    return {"env_steps_s": n / wall, "physics_steps_s": n * frame_skip / wall}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short flights (CI smoke run)")
     ap.add_argument("--duration", type=float, default=None, help="flight length, s")
     ap.add_argument(
         "--only",
-        choices=("flights", "recording", "render", "campaign", "rotorpy"),
+        choices=("flights", "recording", "render", "campaign", "rotorpy", "gym"),
         action="append",
         help="run only these sections (repeatable)",
     )
     ap.add_argument("--rotorpy", action="store_true", help="also fly RotorPy's SE3 hover")
+    ap.add_argument("--gym", action="store_true", help="also time the Gymnasium environment")
     ap.add_argument(
         "--profile", action="store_true", help="µs per callback component for each flight"
     )
@@ -246,6 +287,8 @@ def main(argv: list[str] | None = None) -> int:
     sections = set(a.only or ("flights", "recording", "render", "campaign"))
     if a.rotorpy:
         sections.add("rotorpy")
+    if a.gym:
+        sections.add("gym")
     duration = a.duration or (1.0 if a.quick else 5.0)
     ours_rtf: dict[str, float] = {}
     print(
@@ -297,25 +340,41 @@ def main(argv: list[str] | None = None) -> int:
         from uav_mj.rerun_log import write_rrd
         from uav_mj.trace import save_trace
 
+        # wall time is what a user waits; on a shared machine it swings with the load, so the
+        # CPU time of the process (the flight's whole run() call, the recording's Rerun
+        # threads included) is printed beside it
         print("\n| 20 s flight | backend | flight wall s | trace.npz s | flight.rrd s "
-              "| rrd / flight |")
-        print("|---|---|---:|---:|---:|---:|")
+              "| rrd / flight | rrd / flight, CPU time |")
+        print("|---|---|---:|---:|---:|---:|---:|")
         rec_cases = [
             ("pixhawk_quad · pid · S002 step + faults", REPO / "scenarios/quad_fault_demo.toml"),
             ("tilted_hex · bsmc + EKF bank · S001", REPO / "scenarios/s001_flight.toml"),
         ]
+
+        def cpu_timed(f, *args):
+            c0 = time.process_time()
+            out = f(*args)
+            return out, time.process_time() - c0
+
         with tempfile.TemporaryDirectory() as tmp:
             for label, path in rec_cases:
                 for backend in ("python", "compiled"):
                     sc = with_backend(load_scenario(path, duration=20.0), backend)
                     sim = Simulation(sc)
-                    res = min((sim.run() for _ in range(2)), key=lambda r: r.wall_s)
+                    # flight and recording alternate, so that both see the same load
+                    runs, recs = [], []
+                    for _ in range(2 if backend == "python" else 7):
+                        runs.append(cpu_timed(sim.run))
+                        recs.append(cpu_timed(write_rrd, runs[-1][0], Path(tmp) / "f.rrd"))
+                    res = min((r for r, _ in runs), key=lambda r: r.wall_s)
+                    fl_cpu = min(c for _, c in runs)
                     t0 = time.perf_counter()
                     save_trace(Path(tmp) / "trace.npz", res.trace)
                     npz = time.perf_counter() - t0
-                    rrd = min(write_rrd(res, Path(tmp) / "f.rrd")["rrd_s"] for _ in range(3))
+                    rrd = min(m["rrd_s"] for m, _ in recs)
+                    rrd_cpu = min(c for _, c in recs)
                     print(f"| {label} | {backend} | {res.wall_s:.3f} | {npz:.3f} | {rrd:.3f} "
-                          f"| {100 * rrd / res.wall_s:.0f} % |")
+                          f"| {100 * rrd / res.wall_s:.0f} % | {100 * rrd_cpu / fl_cpu:.0f} % |")
     if "render" in sections:
         try:
             from uav_mj.render import benchmark_fps
@@ -341,6 +400,25 @@ def main(argv: list[str] | None = None) -> int:
                 )
     if "rotorpy" in sections:
         print("\n" + rotorpy_line(a.rotorpy_python, ours_rtf))
+    if "gym" in sections:
+        steps = 100 if a.quick else 3000
+        print("\n| gym env (frame_skip 10, 1 kHz physics) | envs | env steps/s | physics steps/s |")
+        print("|---|---:|---:|---:|")
+        for env_id, n, mode in (("uav_mj/QuadHover-v0", 1, "single"),
+                                ("uav_mj/HexHover-v0", 1, "single"),
+                                ("uav_mj/QuadHover-v0", 4, "sync"),
+                                ("uav_mj/QuadHover-v0", 2, "async")):
+            r = gym_steps_per_s(env_id, n, "sync" if mode == "single" else mode,
+                                steps=steps if n == 1 else steps // n)
+            print(f"| {env_id} ({mode}) | {n} | {r['env_steps_s']:.0f} "
+                  f"| {r['physics_steps_s']:.0f} |")
+        # the same flight scripted, for scale: the environment flies the Python callback
+        for name in ("quad_hover", "hex_hover"):
+            sc = load_scenario(REPO / "scenarios" / f"{name}.toml", duration=1.0 if a.quick
+                               else 5.0)
+            res = Simulation(with_backend(sc, "python")).run()
+            print(f"| scripted {name}.toml, PID, python callback | 1 | — "
+                  f"| {res.physics_steps / res.wall_s:.0f} |")
     return 0
 
 

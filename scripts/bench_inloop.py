@@ -1,7 +1,7 @@
 """In-loop cost of each Python component of a flight, by switching them off one at a time.
 
 This attributes the *Python* callback (``sim.backend = "python"``); the compiled path
-(``uav_mj/fastpath.py``) is measured as a whole by ``scripts/bench.py``.
+(``uav_mj/fastpath/``) is measured as a whole by ``scripts/bench.py``.
 
     python scripts/bench_inloop.py [--scenario scenarios/s002_step.toml] [--duration 3]
 

@@ -5,10 +5,13 @@
 (a) **The quad's RGFTSMC with estimated fault knowledge.** Seed 000's law divides by (1 − ρ)
     and treats ρ as known; on the Pixhawk quad the simulation's allocator realises its wrench
     with the rotor gains the scenario grants: the truth (``oracle``), none (``bounds``: nominal
-    gains, only the Assumption 2 bounds) or the EKF bank's ĝ (``estimated``, 4 filters, R set
-    from the scenario's sensors). Flown on ``scenarios/s000_quad.toml`` with ``--set`` overrides
-    only, in three fault sets: the scenario as written (every rotor −36 %, thrust and torque
-    biases, the paper's disturbances), the same faults without the disturbances, and one rotor
+    gains, only the Assumption 2 bounds), the EKF bank's ĝ (``estimated``, 4 filters, R set
+    from the scenario's sensors) or the joint diagnoser's ĝ and f̂ (``joint``, one filter over
+    all rotors, controllers/observers/joint.py; ``--controllers`` flies other wrench laws).
+    Flown on ``scenarios/s000_quad.toml`` with ``--set`` overrides
+    only, in four fault sets: the scenario as written (every rotor −36 %, thrust and torque
+    biases, the paper's disturbances), the same with the sensor noise of
+    ``scenarios/s000_fault_noisy.toml``, the same faults without the disturbances, and one rotor
     losing 48 % (seed 000's ρ1) with nothing else. Table: RMSE and peak position error after the
     fault at 12 s, recovery time (error back below 5 cm for good), and the share of the oracle's
     improvement over bounds that the diagnosis recovers, (RMSE_b − RMSE_e)/(RMSE_b − RMSE_o).
@@ -58,11 +61,21 @@ T_FAULT_QUAD = 12.0
 RECOVERY_BAND = 0.05
 #: Window before the fault for the pre-fault RMSE, s (after the initial convergence).
 PRE_WINDOW = 4.0
-MODES = ("oracle", "bounds", "estimated")
+MODES = ("oracle", "bounds", "estimated", "joint")
+#: The observer of each estimated mode: "estimated" the seed 001 bank (single-rotor
+#: hypotheses), "joint" the joint diagnoser of all rotors (controllers/observers/joint.py).
+OBSERVER = {"estimated": "ekf_bank", "joint": "joint_ekf"}
 #: Bank settings of the closed-loop runs (the seed 001 scenarios' rate; R from the sensors).
 BANK = ("observer.enabled=true", "observer.rate_hz=1000.0")
+#: scenarios/s000_fault_noisy.toml's sensors (Pixhawk MPU-6000-class IMU, 100 Hz motion capture)
+NOISE = ("sensors.gyro.noise_std=0.003", "sensors.accelerometer.noise_std=0.03",
+         "sensors.attitude.noise_std=0.002", "sensors.position.noise_std=0.001",
+         "sensors.position.rate_hz=100.0", "sensors.velocity.noise_std=0.005",
+         "sensors.velocity.rate_hz=100.0")
 QUAD_SETS: dict[str, tuple[str, tuple[str, ...]]] = {
     "s000": ("seed 000 scenario as written (4 rotors −36 %, biases, disturbances)", ()),
+    "s000_noisy": ("seed 000 scenario as written, with the sensor noise of "
+                   "scenarios/s000_fault_noisy.toml", NOISE),
     "s000_nodist": ("same faults, no disturbances", ("disturbances=[]",)),
     "rotor1": ("rotor 1 −48 % only (seed 000's ρ1), no biases, no disturbances",
                ('faults=[{actuator="rotor1", type="loss", '
@@ -113,12 +126,16 @@ def fly(path: Path, overrides: Sequence[str], duration: float | None = None) -> 
             "rest_height": rest_height(sim.model), "floor_z": sc.arena.floor_z}
 
 
-def quad_row(job: tuple[str, str, float | None]) -> dict[str, Any]:
-    """One quad flight (worker): fault set × knowledge mode."""
-    key, mode, duration = job
-    over = (*QUAD_SETS[key][1], f"controller.knowledge={mode}")
-    if mode == "estimated":
-        over = (*over, *BANK)
+def quad_row(job: tuple[str, str, float | None, str | None]) -> dict[str, Any]:
+    """One quad flight (worker): fault set × knowledge mode (× controller, None: the
+    scenario's)."""
+    key, mode, duration, ctrl = job
+    know = "estimated" if mode in OBSERVER else mode
+    over = (*QUAD_SETS[key][1], f"controller.knowledge={know}")
+    if ctrl is not None:
+        over = (*over, f"controller.name={ctrl}", "controller.gains={}")
+    if mode in OBSERVER:
+        over = (*over, *BANK, f'observer.name="{OBSERVER[mode]}"', "observer.gains={}")
     r = fly(QUAD, over, duration)
     res, m = r["res"], r["metrics"]
     tr = res.trace
@@ -129,6 +146,7 @@ def quad_row(job: tuple[str, str, float | None]) -> dict[str, Any]:
     row: dict[str, Any] = {
         "set": key,
         "mode": mode,
+        "controller": ctrl or m["controller"],
         "duration_s": float(t[-1]),
         "rmse_pre_m": float(np.sqrt(np.mean(err[pre] ** 2))),
         "rmse_after_m": float(np.sqrt(np.mean(err[after] ** 2))),
@@ -139,11 +157,12 @@ def quad_row(job: tuple[str, str, float | None]) -> dict[str, Any]:
         "t": t[::20].tolist(),
         "err": err[::20].tolist(),
     }
-    if mode == "estimated":
+    if mode in OBSERVER:
         faults = m["faults"]
         row.update(
             false_alarm_count=m["false_alarm_count"],
-            detections={f["actuator"]: f["detection_time_s"] for f in faults},
+            detections={f"{f['actuator']} {f['type']}": f["detection_time_s"] for f in faults},
+            missed=sum(bool(f.get("missed_detection")) for f in faults),
             beta_error_max=max((f["beta_error"] for f in faults), default=math.nan),
             events=[(float(a), b) for a, b in res.events][:12],
             final_est_gain=tr["est_gain"][-1].tolist(),
@@ -194,9 +213,9 @@ def hex_row(job: tuple[str, float | None]) -> dict[str, Any]:
     }
 
 
-def recovered_share(rows: dict[str, dict[str, Any]]) -> float:
-    """(RMSE_bounds − RMSE_estimated) / (RMSE_bounds − RMSE_oracle) after the fault, in %."""
-    o, b, e = (rows[k]["rmse_after_m"] for k in MODES)
+def recovered_share(rows: dict[str, dict[str, Any]], mode: str = "estimated") -> float:
+    """(RMSE_bounds − RMSE_mode) / (RMSE_bounds − RMSE_oracle) after the fault, in %."""
+    o, b, e = (rows[k]["rmse_after_m"] for k in ("oracle", "bounds", mode))
     if not b - o > 1e-9:
         return math.nan
     return 100.0 * (b - e) / (b - o)
@@ -215,31 +234,43 @@ def write_md(quad: dict[str, dict[str, dict[str, Any]]], hexr: list[dict[str, An
     path.write_text("\n".join(L) + "\n")
 
 
+def _group(key: str) -> tuple[str, str]:
+    """``"set"`` or ``"set|controller"`` → (fault set label, controller)."""
+    k, _, ctrl = key.partition("|")
+    return QUAD_SETS[k][0], ctrl
+
+
 def _quad_md(quad: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
-    L = ["## (a) Pixhawk quad, RGFTSMC-Θ: oracle vs bounds vs estimated (EKF bank, 4 filters)", "",
+    L = ["## (a) Pixhawk quad: oracle vs bounds vs estimated (seed 001 EKF bank, 4 single-rotor "
+         "filters) vs joint (joint diagnoser of all rotors)", "",
          f"Fault at {T_FAULT_QUAD:g} s. RMSE before: over the {PRE_WINDOW:g} s before the fault. "
          f"Recovery: error ≤ {RECOVERY_BAND * 100:g} cm for good (— : never). Share recovered = "
-         "(RMSE_bounds − RMSE_estimated) / (RMSE_bounds − RMSE_oracle) after the fault.", "",
-         "| fault set | mode | RMSE before (m) | RMSE after (m) | peak after (m) | recovery (s) "
-         "| share of the oracle's gain recovered |", "|---|---|---|---|---|---|---|"]
+         "(RMSE_bounds − RMSE_mode) / (RMSE_bounds − RMSE_oracle) after the fault.", "",
+         "| fault set | controller | mode | RMSE before (m) | RMSE after (m) | peak after (m) "
+         "| recovery (s) | share of the oracle's gain recovered |",
+         "|---|---|---|---|---|---|---|---|"]
     for key, rows in quad.items():
-        share = recovered_share(rows)
+        label, _ = _group(key)
         for mode in MODES:
             r = rows[mode]
-            L.append(f"| {QUAD_SETS[key][0]} | {mode} | {r['rmse_pre_m']:.4f} "
+            share = recovered_share(rows, mode) if mode in OBSERVER else math.nan
+            L.append(f"| {label} | {r['controller']} | {mode} | {r['rmse_pre_m']:.4f} "
                      f"| {r['rmse_after_m']:.4f} | {r['peak_after_m']:.3f} "
                      f"| {cell(r['recovery_s'], 2)} | "
                      + (f"{0.0 if abs(share) < 0.5 else share:.0f} %"
-                        if mode == "estimated" and math.isfinite(share) else "")
+                        if math.isfinite(share) else "")
                      + " |")
     L += ["", "Diagnosis in the estimated runs:", ""]
     for key, rows in quad.items():
-        e = rows["estimated"]
-        det = ", ".join(f"{a} {cell(v)} s" for a, v in e["detections"].items())
-        ev = "; ".join(f"{t:.3f} s {s}" for t, s in e["events"]) or "none"
-        L.append(f"* {QUAD_SETS[key][0]}: events {ev}; detection after onset {det or '—'}; "
-                 f"false alarms {e['false_alarm_count']}; final ĝ "
-                 + "[" + ", ".join(f"{g:.3f}" for g in e["final_est_gain"]) + "]")
+        label, _ = _group(key)
+        for mode in OBSERVER:
+            e = rows[mode]
+            det = ", ".join(f"{a} {cell(v)} s" for a, v in e["detections"].items())
+            ev = "; ".join(f"{t:.3f} s {s}" for t, s in e["events"]) or "none"
+            L.append(f"* {label}, {e['controller']}, {mode} ({OBSERVER[mode]}): events {ev}; "
+                     f"detection after onset {det or '—'}; missed {e['missed']}; "
+                     f"false alarms {e['false_alarm_count']}; final ĝ "
+                     + "[" + ", ".join(f"{g:.3f}" for g in e["final_est_gain"]) + "]")
     return [*L, ""]
 
 
@@ -283,13 +314,13 @@ def figures(quad: dict[str, dict[str, dict[str, Any]]], hexr: list[dict[str, Any
 def _quad_figure(plt, quad: dict[str, dict[str, dict[str, Any]]], out: Path) -> Path:
     fig, axs = plt.subplots(len(quad), 1, figsize=(7, 2.4 * len(quad)), squeeze=False)
     for ax, (key, rows) in zip(axs[:, 0], quad.items(), strict=True):
-        for mode, c in zip(MODES, ("k", "tab:red", "tab:blue"), strict=True):
+        for mode, c in zip(MODES, ("k", "tab:red", "tab:blue", "tab:green"), strict=True):
             r = rows[mode]
             ax.semilogy(r["t"], np.maximum(r["err"], 1e-4), color=c, lw=1.0, label=mode)
         ax.axvline(T_FAULT_QUAD, color="r", ls="--", lw=0.8)
         ax.set_xlim(T_FAULT_QUAD - 3, rows["oracle"]["t"][-1])
         ax.set_ylabel("|p − p_r| (m)")
-        ax.set_title(QUAD_SETS[key][0], fontsize=8)
+        ax.set_title(" ".join(_group(key)), fontsize=8)
         ax.legend(fontsize=7)
     axs[-1, 0].set_xlabel("t (s)")
     fig.tight_layout()
@@ -332,6 +363,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--sets", nargs="*", choices=sorted(QUAD_SETS), default=None,
                     help="quad fault sets to fly (default: all; --quick: rotor1; none given: "
                          "the hex part only)")
+    ap.add_argument("--controllers", nargs="*", default=None,
+                    help="quad: fly these wrench controllers (registry names, default gains) "
+                         "instead of the scenario's rgftsmc")
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     a = ap.parse_args(argv)
     out = Path(a.out)
@@ -340,7 +374,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     qdur = 16.0 if a.quick else None
     hdur = 6.0 if a.quick else 8.0
     hcases = ["pid", "bsmc_damped"] if a.quick else list(HEX_CASES)
-    qjobs = [(k, mode, qdur) for k in sets for mode in MODES]
+    ctrls: list[str | None] = list(a.controllers) if a.controllers else [None]
+    qjobs = [(k, mode, qdur, c) for k in sets for c in ctrls for mode in MODES]
     hjobs = [(k, hdur) for k in hcases]
     t_wall = time.perf_counter()
     print(f"close_the_loop: {len(qjobs)} quad + {len(hjobs)} hex flights → {out}")
@@ -353,12 +388,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         hexr = [hex_row(j) for j in hjobs]
     quad: dict[str, dict[str, dict[str, Any]]] = {}
     for r in qrows:
-        quad.setdefault(r["set"], {})[r["mode"]] = r
+        key = r["set"] if not a.controllers else f"{r['set']}|{r['controller']}"
+        quad.setdefault(key, {})[r["mode"]] = r
     note = "--quick" if a.quick else "full run"
     write_md(quad, hexr, out / "closed_loop.md", note)
     summary = {"quad": {k: {m: {kk: vv for kk, vv in v.items() if kk not in ("t", "err")}
-                            for m, v in rows.items()} | {"share_recovered_pct":
-                                                         recovered_share(rows)}
+                            for m, v in rows.items()}
+                        | {f"share_recovered_pct_{mode}": recovered_share(rows, mode)
+                           for mode in OBSERVER}
                         for k, rows in quad.items()},
                "hex": [{k: v for k, v in r.items() if k not in ("t", "tilt", "z")}
                        for r in hexr]}

@@ -52,7 +52,7 @@ import numpy as np
 from uav_mj.analysis import convergence_time
 from uav_mj.metrics import compute_metrics
 from uav_mj.outputs import cell, write_json
-from uav_mj.scenario import _set_dotted, parse_override, scenario_from_dict
+from uav_mj.scenario import parse_override, scenario_from_dict, set_dotted
 from uav_mj.simulation import Simulation
 
 REPO = Path(__file__).resolve().parent.parent
@@ -217,7 +217,7 @@ def load_case(c: Case):
                           if k not in c.drop_faults]
     for text in c.overrides:
         key, value = parse_override(text)
-        _set_dotted(data, key, value)
+        set_dotted(data, key, value)
     return scenario_from_dict(data, source=str(path))
 
 

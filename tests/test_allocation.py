@@ -63,33 +63,38 @@ def test_wrench_benchmark_allocation_is_the_identity():
     np.testing.assert_allclose(a.allocate(w), w, atol=1e-12)
 
 
-def _reference_allocate(a: PseudoInverseAllocator, w: np.ndarray) -> np.ndarray:
-    """The allocator's rule in plain NumPy: yaw scaled back first, then a clip."""
-    w = w - a.B @ a.bias
-    u0 = a.P[:, :3] @ w[:3]
-    uy = a.P[:, 3] * w[3]
-    lam = 1.0
-    for j in range(a.nu):
-        u = u0[j] + uy[j]
-        if u > a.u_max[j] and uy[j] > 0:
-            lam = min(lam, max(0.0, (a.u_max[j] - u0[j]) / uy[j]))
-        elif u < a.u_min[j] and uy[j] < 0:
-            lam = min(lam, max(0.0, (a.u_min[j] - u0[j]) / uy[j]))
-    u = np.clip(u0 + lam * uy, a.u_min, a.u_max)
-    u[~a.active] = 0.0
-    return u
-
-
-def test_float_hot_path_equals_the_numpy_rule_on_random_wrenches():
+def test_random_wrenches_stay_within_limits_and_are_exact_where_no_limit_binds():
+    # the allocation law on its own terms: B (g ∘ u) + B b = w whenever no command is at a
+    # limit (a yaw scaled back leaves the saturating actuator on its limit), and every command
+    # within [u_min, u_max] always
     rng = np.random.default_rng(1)
     for name in ("pixhawk_quad", "tilted_hex"):
         p = _params(name)
         a = PseudoInverseAllocator(p.B4, p.ctrl_min, p.ctrl_max)
-        a.set_effectiveness(rng.uniform(0.5, 1.0, p.nu), rng.uniform(-0.2, 0.2, p.nu))
+        g, b = rng.uniform(0.5, 1.0, p.nu), rng.uniform(-0.2, 0.2, p.nu)
+        a.set_effectiveness(g, b)
         scale = np.array([p.weight, 0.3, 0.3, 0.2]) * (1 if name == "pixhawk_quad" else 20)
+        inside = 0
         for _ in range(500):
             w = rng.uniform(-1, 1, 4) * scale + np.array([p.weight, 0, 0, 0])
-            np.testing.assert_allclose(a.allocate(w), _reference_allocate(a, w), atol=1e-12)
+            u = a.allocate(w)
+            assert (u >= p.ctrl_min).all() and (u <= p.ctrl_max).all()
+            if ((u > p.ctrl_min + 1e-9) & (u < p.ctrl_max - 1e-9)).all():
+                inside += 1
+                np.testing.assert_allclose(p.B4 @ (g * u + b), w, atol=1e-9)
+        assert 5 <= inside <= 495  # both regimes were exercised
+
+
+def test_the_rebuilt_inverse_is_a_right_inverse_of_the_believed_effectiveness():
+    # after a gain change the pseudo-inverse is rebuilt in flight: (B diag g) P = I (full rank)
+    p = _params("tilted_hex")
+    a = PseudoInverseAllocator(p.B4, p.ctrl_min, p.ctrl_max)
+    g = np.array([1.0, 0.6, 1.0, 1.0, 0.3, 1.0])
+    a.set_effectiveness(g)
+    np.testing.assert_allclose((p.B4 * g) @ a.P, np.eye(4), atol=1e-12)
+    a.reset()
+    np.testing.assert_array_equal(a.P, np.linalg.pinv(p.B4))  # nominal again
+    assert (a.gain == 1.0).all()
 
 
 def test_a_changing_bias_is_compensated_every_step():

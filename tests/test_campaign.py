@@ -30,8 +30,8 @@ from uav_mj.campaign import (
 )
 from uav_mj.campaign import flight as campaign_flight
 from uav_mj.campaign import journal as campaign_journal
+from uav_mj.campaign.report import wilson, write_report
 from uav_mj.errors import ConfigError
-from uav_mj.report import wilson, write_report
 
 REPO = Path(__file__).resolve().parent.parent
 BASE = REPO / "campaigns" / "bases" / "quad_base.toml"
@@ -566,16 +566,17 @@ def test_isolation_read_from_the_trace():
 
 
 def test_the_report_reads_the_results_through_the_journal_alone():
-    """No import circle: the journal imports nothing of the report, and the report imports the
+    """Data flow one way: the journal imports nothing of the report, and the report imports the
     journal alone (never the driver, which imports the report)."""
     code = textwrap.dedent(
         """
         import sys
         import uav_mj.campaign.journal
-        assert "uav_mj.report" not in sys.modules
-        import uav_mj.report
+        assert "uav_mj.campaign.report" not in sys.modules
+        import uav_mj.campaign.report
         loaded = {m for m in sys.modules if m.startswith("uav_mj.campaign")}
-        assert loaded == {"uav_mj.campaign", "uav_mj.campaign.journal"}, loaded
+        assert loaded == {"uav_mj.campaign", "uav_mj.campaign.journal",
+                          "uav_mj.campaign.report"}, loaded
         """
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)

@@ -155,7 +155,7 @@ def test_resume_recovers_from_a_journal_cut_at_any_byte(four, tmp_path, where):
 
 @pytest.mark.integration
 def test_corrupt_interior_line_is_reported_and_its_flight_flown_again(four, tmp_path, capsys):
-    from uav_mj.report import write_report
+    from uav_mj.campaign.report import write_report
 
     path, out, ids, data = crashed_copy(four, tmp_path)
     lines = data.splitlines(keepends=True)

@@ -34,6 +34,7 @@ from conftest import make_scenario
 
 from controllers import backstepping as kb
 from controllers import pid as kp
+from controllers import reconfig_law as kl
 from uav_mj.control.layout import (
     A_CLASS,
     A_DIAG,
@@ -235,9 +236,14 @@ def _kernel_fly(kernel, P, S, meas, ref, aux, n_cmd: int,
 
 
 def test_layout_sizes():
-    assert kp.P_N > 0 and kp.S_N == 6
+    # the position DOB's state (3) and parameters (2) come after the original blocks
+    assert kp.P_N > 0 and kp.S_DOB == 6 and kp.S_N == kp.S_DOB + 3
     assert TEL_MAX >= 10 and OUT_N == O_TEL + TEL_MAX
-    assert kb.S_N > kb.S_EV and kb.P_N == kb.P_RJB + 2 * NU_MAX * NU_MAX
+    assert kb.S_N > kb.S_EV and kb.P_DOB == kb.P_BLAT + 2 * NU_MAX
+    assert kb.P_N == kb.P_DOB + 2
+    # the backstepping law's vectors start with the allocation's blocks (controllers/reconfig_law)
+    assert kb.P_DT == kl.P_ALLOC_N == kl.P_RJB + 2 * NU_MAX * NU_MAX
+    assert kb.S_INTEG == kl.S_ALLOC_N == kl.S_COND + 1
 
 
 # ----------------------------------------------------------------------------------------------
@@ -359,8 +365,8 @@ def test_backstepping_sequence_reconfigures_as_meant(case):
     S = ctrl._S
     # the handle and the events read the law's state
     assert ctrl.events == kb.events(S)
-    assert al.failed == S[kb.S_FAILED : kb.S_FAILED + int(S[kb.S_NFAILED])].tolist()
-    assert al.mode_index == rows[-1, nu + 3 + 9] and al.xi_hat == S[kb.S_XI]
+    assert al.failed == S[kl.S_FAILED : kl.S_FAILED + int(S[kl.S_NFAILED])].tolist()
+    assert al.mode_index == rows[-1, nu + 3 + 9] and al.xi_hat == S[kl.S_XI]
     # commands within the limits; removed rotors at ctrl_min
     lo, hi = al.ctrl_min, al.ctrl_max
     assert ((rows[:, :nu] >= lo) & (rows[:, :nu] <= hi)).all()

@@ -1,9 +1,10 @@
 """The compiled flight path flies the Python path's flight, bit for bit.
 
-``uav_mj/fastpath.py`` runs the control callback as machine code. Its faults, environment,
-sensors, reference, allocator and recorder mirror the Python components in the same operation
-order; flown with the template controller (whose kernel is a line-by-line copy), every trace
-array must be *identical* to the Python path's, for every scenario feature.
+``uav_mj/fastpath/`` runs the control callback as machine code. Every component (faults,
+environment, sensors, reference, allocator, recorder, divergence checks, controller and
+observer laws) is one numba function both callbacks call; what differs is the orchestration:
+when each runs, the pre-drawn noise tables, the chunked stepping, the state kept between calls.
+Flown both ways, every trace array must be *identical*, for every scenario feature.
 """
 
 from __future__ import annotations
@@ -123,9 +124,9 @@ def test_compiled_flight_equals_the_python_flight_bit_for_bit(airframe, extra):
     _assert_identical(a, b)
 
 
-def test_fault_aware_allocation_matches_the_python_allocator():
-    # knowledge = "oracle": the allocator rebuilds its pseudo-inverse on every fault change
-    # (numba's LAPACK vs NumPy's: equal to round-off, not bit for bit)
+def test_fault_aware_allocation_is_the_same_on_both_backends():
+    # knowledge = "oracle": the allocator rebuilds its pseudo-inverse on every fault change,
+    # with the same function on both callbacks
     faults = [
         {"actuator": "rotor3", "type": "loss",
          "profile": {"kind": "ramp", "t0": 0.3, "duration": 0.5, "value": 0.4}},
@@ -134,8 +135,7 @@ def test_fault_aware_allocation_matches_the_python_allocator():
     ]
     a, b = _fly_both("pixhawk_quad", controller={**TEMPLATE, "knowledge": "oracle"},
                      faults=faults, sim={"duration_s": 1.5})
-    for k in ("pos_w", "quat_wxyz", "thrust_cmd", "actuator_force", "wrench_cmd"):
-        np.testing.assert_allclose(b.trace[k], a.trace[k], rtol=0, atol=1e-12, err_msg=k)
+    _assert_identical(a, b)
     # the oracle allocation really differs from the nominal one (the test can fail)
     c = Simulation(make_scenario("pixhawk_quad", controller=TEMPLATE, faults=faults,
                                  sim={"duration_s": 1.5})).run()
@@ -294,13 +294,11 @@ def test_seed002_ftsmc_flight_is_the_same_on_both_backends(repo):
     _assert_identical(a, b)
 
 
-def test_seed000_rgftsmc_oracle_flight_agrees_to_round_off(repo):
-    # oracle knowledge re-allocates through numba's pseudo-inverse: round-off, not bits
+def test_seed000_rgftsmc_oracle_flight_is_the_same_on_both_backends(repo):
+    # oracle knowledge re-allocates in flight: the same pseudo-inverse function on both
     a, b = _scenario_both(str(repo / "scenarios/s000_quad.toml"), "sim.duration_s=13.0")
     assert not a.diverged and not b.diverged
-    for k in ("pos_w", "quat_wxyz", "vel_w", "omega_b"):
-        np.testing.assert_allclose(b.trace[k], a.trace[k], rtol=0, atol=1e-10, err_msg=k)
-    np.testing.assert_allclose(b.trace["thrust_cmd"], a.trace["thrust_cmd"], atol=1e-9)
+    _assert_identical(a, b)
     # the faults of S000 begin at 12 s, so the oracle path is exercised
     assert (a.trace["fault_gain"] < 1.0).any()
 
@@ -326,7 +324,7 @@ def test_a_kernel_that_does_not_import_is_reported(monkeypatch, tmp_path):
         "class Plain:\n"
         "    name = 'plain'\n"
         "    output = 'wrench'\n"
-        "    kernel = 'controllers.compiled.no_such_kernel'\n"
+        "    kernel = 'controllers.no_such_kernel'\n"
         "    Gains = TemplateGains\n"
         "    telemetry_names = ()\n"
         "    def __init__(self, ctx, gains):\n"
@@ -350,7 +348,7 @@ def test_a_kernel_that_does_not_import_is_reported(monkeypatch, tmp_path):
 
 
 def test_chunks_always_land_on_the_hook_interval():
-    from uav_mj.fastpath import _chunk
+    from uav_mj.fastpath.flight import _chunk
 
     for every, limit in ((33, 2000), (2500, 2000), (7919, 2000), (1, 5), (4096, 4094)):
         c = _chunk(every, limit)
@@ -374,12 +372,12 @@ def test_the_callback_module_is_generated_cached_and_replaced_when_sources_chang
     from uav_mj import fastpath
 
     monkeypatch.setenv("UAV_MJ_CACHE_DIR", str(tmp_path))
-    monkeypatch.setattr(fastpath, "_CALLBACKS", {})
+    monkeypatch.setattr(fastpath.flight, "_CALLBACKS", {})
     prefix = "cb_controllers_template__none_"
     # this process may hold the module from the default cache folder already: import afresh
     import sys
 
-    monkeypatch.delitem(sys.modules, prefix + fastpath._sources_digest([kernel, None]),
+    monkeypatch.delitem(sys.modules, prefix + fastpath.codegen._sources_digest([kernel, None]),
                         raising=False)
     stale = tmp_path / f"{prefix}0000000000000000.py"
     stale.write_text("raise RuntimeError('a stale callback module must never be imported')\n")
@@ -388,7 +386,7 @@ def test_the_callback_module_is_generated_cached_and_replaced_when_sources_chang
     assert sim.backend == "compiled" and not res.diverged
     files = sorted(tmp_path.glob(f"{prefix}*.py"))
     assert len(files) == 1 and files[0] != stale  # the stale version is gone
-    assert files[0].stem.endswith(fastpath._sources_digest([kernel, None]))
+    assert files[0].stem.endswith(fastpath.codegen._sources_digest([kernel, None]))
     assert list((tmp_path / "__pycache__").glob("*.nbi"))  # numba cached the callback
     # the digest covers a kernel's own source file, wherever it lives: edit it, and the
     # callback is rebuilt under a new name
@@ -397,9 +395,9 @@ def test_the_callback_module_is_generated_cached_and_replaced_when_sources_chang
     user_kernel = types.ModuleType("my_kernel")
     user_kernel.__file__ = str(tmp_path / "my_kernel.py")
     (tmp_path / "my_kernel.py").write_text("x = 1\n")
-    before = fastpath._sources_digest([user_kernel, None])
+    before = fastpath.codegen._sources_digest([user_kernel, None])
     (tmp_path / "my_kernel.py").write_text("x = 2\n")
-    assert fastpath._sources_digest([user_kernel, None]) != before
+    assert fastpath.codegen._sources_digest([user_kernel, None]) != before
 
 
 def test_a_prime_number_of_steps_still_flies_in_long_chunks():
@@ -408,7 +406,7 @@ def test_a_prime_number_of_steps_still_flies_in_long_chunks():
     from uav_mj import fastpath
 
     calls = []
-    real = fastpath.mujoco.mj_step
+    real = fastpath.flight.mujoco.mj_step
 
     def counting(m, d, n=1):
         calls.append(n)
@@ -416,11 +414,11 @@ def test_a_prime_number_of_steps_still_flies_in_long_chunks():
 
     sim = Simulation(make_scenario("pixhawk_quad", controller=TEMPLATE,
                                    sim={"duration_s": 5.003}))
-    fastpath.mujoco.mj_step = counting
+    fastpath.flight.mujoco.mj_step = counting
     try:
         res = sim.run()
     finally:
-        fastpath.mujoco.mj_step = real
+        fastpath.flight.mujoco.mj_step = real
     assert res.physics_steps == 5003 and len(calls) == -(-5003 // sim._fast.chunk_limit)
 
 
@@ -465,13 +463,13 @@ def test_the_callback_digest_follows_what_a_kernel_imports(tmp_path, monkeypatch
     monkeypatch.syspath_prepend(str(tmp_path))
     try:
         kernel = importlib.import_module("my_kernel_mod")
-        files = fastpath._linked_files([kernel])
+        files = fastpath.codegen._linked_files([kernel])
         assert tmp_path / "my_helper_mod.py" in files and tmp_path / "my_kernel_mod.py" in files
         assert not any("site-packages" in f.parts and "numba" in f.parts for f in files)
-        before = fastpath._sources_digest([kernel])
+        before = fastpath.codegen._sources_digest([kernel])
         (tmp_path / "my_helper_mod.py").write_text("from numba import njit\n@njit\ndef h(x):\n"
                                                    "    return 3.0 * x\n")
-        assert fastpath._sources_digest([kernel]) != before
+        assert fastpath.codegen._sources_digest([kernel]) != before
     finally:
         sys.modules.pop("my_kernel_mod", None)
         sys.modules.pop("my_helper_mod", None)

@@ -220,3 +220,42 @@ def test_cached_scenes_are_independent_copies():
     fresh = Simulation(make_scenario("pixhawk_quad", sim={"duration_s": 0.3}))
     assert fresh.model.actuator_gainprm[0, 0] == faulty.faults.nominal_gainprm[0, 0] != 0.0
     assert fresh.model_xml == faulty.model_xml
+
+
+def test_state_check_findings_in_order_and_their_wording():
+    from uav_mj.divergence import (
+        BAD_WARNING_IDS,
+        BAD_WARNINGS,
+        BEYOND_LIMIT,
+        NAN_VEL,
+        OK,
+        VEL_LIMIT,
+        check_state,
+        describe,
+    )
+
+    warn = np.zeros(2 * 8, dtype=np.int32)  # (lastinfo, number) pairs, as mjData.warning
+    q = np.zeros(6)
+    assert check_state(warn, 2, BAD_WARNING_IDS, q, VEL_LIMIT) == OK
+    q[4] = 1.01 * VEL_LIMIT
+    assert check_state(warn, 2, BAD_WARNING_IDS, q, VEL_LIMIT) == BEYOND_LIMIT
+    assert describe(BEYOND_LIMIT) == "velocity beyond 10000 (numerical blow-up)"
+    q[1] = np.nan
+    assert check_state(warn, 2, BAD_WARNING_IDS, q, VEL_LIMIT) == NAN_VEL
+    warn[2 * int(BAD_WARNINGS[2])] = 1  # a warning comes first
+    code = check_state(warn, 2, BAD_WARNING_IDS, q, VEL_LIMIT)
+    assert describe(code) == f"MuJoCo warning {BAD_WARNINGS[2].name} (instability)"
+    warn[2 * int(BAD_WARNINGS[2]) + 1] = 5  # the other int of the pair is not a count
+    warn[2 * int(BAD_WARNINGS[2])] = 0
+    assert check_state(warn, 2, BAD_WARNING_IDS, q, VEL_LIMIT) == NAN_VEL
+
+
+def test_wrench_of_an_actuator_controller_is_b_times_the_commands():
+    # the hex's backstepping SMC commands the rotors itself: the trace logs B u (nominal)
+    sc = make_scenario("tilted_hex", sim={"duration_s": 0.2},
+                       controller={"name": "backstepping_smc"})
+    sim = Simulation(sc)
+    tr = sim.run().trace
+    assert sim.controller.output == "actuators"
+    np.testing.assert_allclose(tr["wrench_cmd"], tr["thrust_cmd"] @ sim.params.B4.T,
+                               rtol=0, atol=1e-12)

@@ -2,13 +2,15 @@
 
 The analytic plant, airframes and sensor noise are those of ``test_observer_unit.py`` (gyro
 σ = 0.005 rad/s, accelerometer σ = 0.05 m/s², 2 kHz rigid-body integration, 500 Hz control).
-The allocation is the backstepping law's own (``controllers/backstepping.py``, written once as
-``@njit`` functions); ``ReconfigAllocator`` calls those functions on a state of its own, and
-the closed-loop tests fly the law through ``BacksteppingSMC.compute``.
+The allocation is the backstepping law's own (``controllers/reconfig_law.py``, written once as
+``@njit`` functions that ``controllers/backstepping.py`` calls); ``ReconfigAllocator`` calls
+those functions on a state of its own, and the closed-loop tests fly the law through
+``BacksteppingSMC.compute``.
 """
 
 from __future__ import annotations
 
+import ast
 import math
 import sys
 from pathlib import Path
@@ -22,6 +24,7 @@ from test_observer_unit import AnalyticPlant, hex_params, quad_params
 from controllers.backstepping import BacksteppingSMC, BacksteppingSMCGains
 from controllers.observers.ekf_bank import EKFBank, EKFBankGains
 from controllers.reconfig import ReconfigAllocator, stability_criterion
+from controllers.reconfig_law import P_ALLOC_N, S_ALLOC_N
 from uav_mj.control.controller import Controller, ControllerContext
 from uav_mj.control.observer import ObserverBank
 from uav_mj.control.registry import controller_class, observer_class
@@ -359,3 +362,39 @@ def test_yaw_rate_damping_stops_the_spin_up_after_a_failure():
     assert np.abs(after[:, 4:7]).max() < 0.5
     with pytest.raises(ValueError, match="yaw_rate_damping"):
         BacksteppingSMCGains(yaw_rate_damping=-1.0)
+
+
+def _imported_modules(path: Path) -> set[str]:
+    """Every module a file imports, at the top or inside a function (a lazy import counts)."""
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+    return names
+
+
+def test_the_allocation_does_not_import_the_controller():
+    """Data flows one way: the allocation law (``reconfig_law``) and its handle (``reconfig``)
+    import nothing of the backstepping controller, which imports them; the handle does not reach
+    into the law's module through the controller either."""
+    root = Path(__file__).resolve().parents[1] / "controllers"
+    law = _imported_modules(root / "reconfig_law.py")
+    handle = _imported_modules(root / "reconfig.py")
+    assert not {m for m in law | handle if m.startswith("controllers.backstepping")}
+    assert "controllers.reconfig" not in law
+    assert "controllers.reconfig_law" in _imported_modules(root / "backstepping.py")
+
+
+@pytest.mark.parametrize("make", [hex_params, quad_params])
+def test_the_allocators_vectors_are_the_first_slots_of_the_controllers(make):
+    """A stand-alone allocator packs only the allocation's slots, and the controller's vectors
+    start with exactly those values: one layout, the controller's slots after it."""
+    P = make()
+    ctrl = BacksteppingSMC(ControllerContext(params=P, dt=DT))
+    alone = ReconfigAllocator(P)
+    assert alone._P.shape == (P_ALLOC_N,) and alone._S.shape == (S_ALLOC_N,)
+    assert ctrl._P.size > P_ALLOC_N and ctrl._S.size > S_ALLOC_N
+    assert ctrl._P[:P_ALLOC_N].tobytes() == alone._P.tobytes()
+    assert ctrl._S0[:S_ALLOC_N].tobytes() == alone._S.tobytes()

@@ -6,6 +6,7 @@ import shutil
 import subprocess
 from collections import defaultdict
 
+import mujoco
 import numpy as np
 import pyarrow as pa
 import pytest
@@ -14,7 +15,7 @@ from conftest import make_scenario
 
 from uav_mj.cli import main
 from uav_mj.replay import ReplayError, recording_path, replay, rerun_executable
-from uav_mj.rerun_log import change_points, write_rrd
+from uav_mj.rerun_log import _packed, change_points, vehicle_geometry, write_rrd
 from uav_mj.runner import fly_to_folder
 from uav_mj.simulation import Simulation
 from uav_mj.trace import load_trace
@@ -69,15 +70,17 @@ def test_rrd_passes_rerun_verify(flown):
 def test_entity_tree(flown):
     _, _, data = flown
     expected = {
-        *(f"/position/{a}" for a in "xyz"),
-        *(f"/attitude/{a}" for a in ("roll", "pitch", "yaw")),
-        *(f"/rates/{a}" for a in "pqr"),
-        *(f"/rotors/rotor{i}" for i in range(1, 5)),
-        *(f"/faults/rotor{i}/gain_truth" for i in range(1, 5)),
-        *(f"/faults/rotor{i}/bias_truth" for i in range(1, 5)),
+        "/position",
+        "/attitude",
+        "/rates",
+        "/rotors",
+        "/faults/gain",
+        "/faults/bias",
         "/faults/onsets",
         "/world/vehicle",
-        "/world/vehicle/arms",
+        "/world/vehicle/geometry/boxes",
+        "/world/vehicle/geometry/capsules",
+        "/world/vehicle/geometry/cylinders",
         "/world/vehicle/rotors",
         "/world/vehicle/thrust",
         "/world/path",
@@ -85,11 +88,24 @@ def test_entity_tree(flown):
         "/scenario",
     }
     assert expected <= set(data), sorted(expected - set(data))
-    # no observer bank in this flight: no estimate series
-    assert not any(p.endswith("/gain_est") or p.endswith("/class") for p in data)
-    # legend names
-    assert data["/position/x"]["SeriesLines:names"][0][1] == ["x", "x_ref"]
-    assert data["/rotors/rotor1"]["SeriesLines:names"][0][1] == ["cmd", "applied"]
+    # no observer bank in this flight: no estimate series, no diagnosed class
+    assert "/faults/class" not in data
+    assert data["/faults/gain"]["SeriesLines:names"][0][1] == [
+        f"rotor{i} truth" for i in range(1, 5)
+    ]
+    # legend names: one multi-instance Scalars entity per plot
+    assert data["/position"]["SeriesLines:names"][0][1] == [
+        "x",
+        "y",
+        "z",
+        "x_ref",
+        "y_ref",
+        "z_ref",
+    ]
+    assert data["/rotors"]["SeriesLines:names"][0][1] == [
+        *(f"rotor{i} cmd" for i in range(1, 5)),
+        *(f"rotor{i} applied" for i in range(1, 5)),
+    ]
     assert rr.chunk.RrdReader(flown[0] / "flight.rrd").blueprints(), "no default blueprint"
 
 
@@ -103,22 +119,26 @@ def _series(data, entity):
 def test_values_equal_trace(flown):
     _, tr, data = flown
     t_ns = np.round(tr["t"] * 1e9).astype(np.int64)
-    t, v = _series(data, "/position/x")  # continuous: every control sample
-    assert np.array_equal(t, t_ns)
-    assert np.array_equal(v[:, 0], tr["pos_w"][:, 0])
-    assert np.array_equal(v[:, 1], tr["ref_pos_w"][:, 0])
-    t, v = _series(data, "/attitude/pitch")
-    assert np.array_equal(v[:, 0], tr["euler_rpy"][:, 1])
-    assert np.array_equal(v[:, 1], tr["desired_rpy"][:, 1])
-    t, v = _series(data, "/rotors/rotor3")
-    assert np.array_equal(v[:, 0], tr["thrust_cmd"][:, 2])
-    assert np.array_equal(v[:, 1], tr["actuator_force"][:, 2])
+    # continuous: every control sample, no sample dropped, each series exactly the trace's
+    for entity in ("/position", "/attitude", "/rates", "/rotors"):
+        t, _ = _series(data, entity)
+        assert len(t) == len(tr["t"]) and np.array_equal(t, t_ns), entity
+    _, v = _series(data, "/position")
+    assert np.array_equal(v[:, :3], tr["pos_w"]) and np.array_equal(v[:, 3:], tr["ref_pos_w"])
+    _, v = _series(data, "/attitude")
+    assert np.array_equal(v[:, :3], tr["euler_rpy"])
+    assert np.array_equal(v[:, 3:], tr["desired_rpy"])
+    _, v = _series(data, "/rates")
+    assert np.array_equal(v, tr["omega_b"])
+    _, v = _series(data, "/rotors")
+    assert np.array_equal(v[:, :4], tr["thrust_cmd"])
+    assert np.array_equal(v[:, 4:], tr["actuator_force"])
     # piecewise constant: logged around its change only, and exactly the trace when held
-    t, v = _series(data, "/faults/rotor2/gain_truth")
+    t, v = _series(data, "/faults/gain")
     assert len(t) < 10
-    held = v[np.searchsorted(t, t_ns, side="right") - 1, 0]
-    assert np.array_equal(held, tr["fault_gain"][:, 1])
-    assert held[0] == 1.0 and held[-1] == pytest.approx(0.7)
+    held = v[np.searchsorted(t, t_ns, side="right") - 1]
+    assert np.array_equal(held, tr["fault_gain"])
+    assert held[0, 1] == 1.0 and held[-1, 1] == pytest.approx(0.7)
     # the pose, at 200 Hz (every 5th control sample and the last); Rerun stores transforms in
     # float32 (relative precision 6e-8)
     rows = sorted(data["/world/vehicle"]["Transform3D:translation"], key=lambda r: r[0])
@@ -134,6 +154,124 @@ def test_values_equal_trace(flown):
     assert t_on == 400_000_000 and "rotor2" in text[0]
 
 
+def test_pose_at_a_time_is_the_trace_pose(flown):
+    """Latest-at the vehicle's pose at an off-grid time: the trace's pose at the last logged
+    sample not after it, so the 3-D view shows the vehicle where it was, with no lag."""
+    _, tr, data = flown
+    rows = sorted(data["/world/vehicle"]["Transform3D:translation"], key=lambda r: r[0])
+    t_rows = np.array([r[0] for r in rows])
+    for t_query in (0.4567, 0.7123):
+        j = np.searchsorted(t_rows, round(t_query * 1e9), side="right") - 1
+        i = int(np.argmin(np.abs(tr["t"] - t_rows[j] * 1e-9)))
+        assert 0 <= t_query - tr["t"][i] < 0.005  # the pose is at most one 200 Hz step old
+        assert np.allclose(rows[j][1], tr["pos_w"][i], rtol=2e-7, atol=1e-9)
+
+
+def _static_rows(path, entity):
+    """component → value of ``entity``'s static chunks; and whether it has temporal chunks."""
+    static, temporal = {}, False
+    for chunk in rr.chunk.RrdReader(path).stream():
+        if chunk.entity_path != entity:
+            continue
+        if not chunk.is_static:
+            temporal = True
+            continue
+        rb = chunk.to_record_batch()
+        for name in rb.schema.names:
+            if not name.startswith("rerun."):
+                static[name] = rb.column(name).to_pylist()[-1]
+    return static, temporal
+
+
+def _z_axis(q_xyzw) -> np.ndarray:
+    """Where the unit quaternion (x, y, z, w) turns +z."""
+    x, y, z, w = q_xyzw
+    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+
+
+def test_vehicle_geometry_is_the_mjcf_and_static(flown):
+    """The 3-D vehicle is the airframe's own MJCF visual geoms, logged once (static)."""
+    out, _, _ = flown
+    rrd = out / "flight.rrd"
+    counts = {"boxes": 6, "capsules": 4, "cylinders": 4}  # pixhawk_quad.xml: plates, pixhawk,
+    for name, n in counts.items():  # battery, marker; 4 arms; 4 motors (the props are rotors)
+        shape, temporal = _static_rows(rrd, f"/world/vehicle/geometry/{name}")
+        assert shape and not temporal, name
+        assert len(shape[f"{name.capitalize()}3D:colors"]) == n, name
+    # arm1 is fromto="0.03 0 0 0.1275 0 0": Rerun's capsule runs from its translation along
+    # its rotated +z for its length
+    caps, _ = _static_rows(rrd, "/world/vehicle/geometry/capsules")
+    p0 = np.array(caps["Capsules3D:translations"][0])
+    rot_z = _z_axis(caps["Capsules3D:quaternions"][0])
+    ends = sorted([tuple(p0), tuple(p0 + caps["Capsules3D:lengths"][0] * rot_z)])
+    assert np.allclose(ends, [(0.03, 0, 0), (0.1275, 0, 0)], atol=1e-6)
+    # the rotor discs: the 6-inch props (r = 0.0762 m) at the rotor sites
+    discs, temporal = _static_rows(rrd, "/world/vehicle/rotors")
+    # their colour follows the fault truth: temporal only (a static colour would shadow it)
+    assert temporal and "Cylinders3D:colors" not in discs
+    assert np.allclose(discs["Cylinders3D:radii"], 0.0762, atol=1e-7)
+    hubs = [(0.1275, 0, 0.027), (0, 0.1275, 0.027), (-0.1275, 0, 0.027), (0, -0.1275, 0.027)]
+    assert np.allclose(discs["Cylinders3D:centers"], hubs, atol=1e-6)
+    # the thrust arrows start at the hubs (static: they do not move in the vehicle frame)
+    arrows, temporal = _static_rows(rrd, "/world/vehicle/thrust")
+    assert temporal and np.allclose(arrows["Arrows3D:origins"], hubs, atol=1e-6)
+
+
+def test_rotor_colours_follow_fault_truth(flown):
+    _, _, data = flown
+    rows = sorted(data["/world/vehicle/rotors"]["Cylinders3D:colors"], key=lambda r: r[0])
+    healthy, degraded = _packed((40, 200, 80)), _packed((255, 140, 0))
+    # logged where the truth changes only: at the start, and at rotor2's onset (0.4 s)
+    assert [r[0] for r in rows] == [0, 400_000_000]
+    assert rows[0][1] == [healthy] * 4
+    assert rows[1][1] == [healthy, degraded, healthy, healthy]
+
+
+def test_vehicle_geometry_meshes_and_welded_bodies():
+    """Meshes go into the vehicle frame; a welded child body's geoms come along, a jointed
+    child's and the collision group's do not."""
+    xml = """<mujoco><asset>
+      <mesh name="tet" vertex="0 0 0  0.1 0 0  0 0.1 0  0 0 0.1"/></asset>
+      <worldbody><body name="v" pos="1 2 3" euler="0 0 90"><freejoint/>
+        <geom type="box" size="0.1 0.1 0.1" rgba="1 0 0 1"/>
+        <geom type="sphere" size="0.05" group="3"/>
+        <body name="welded" pos="0.5 0 0"><geom type="mesh" mesh="tet" pos="0 0.2 0"/>
+          <geom type="sphere" size="0.02" pos="0 0 0.3" rgba="0 0 1 1"/></body>
+        <body name="hinged"><joint type="hinge"/><geom type="box" size="1 1 1"/></body>
+        <site name="hub" pos="0.4 0 0" zaxis="1 0 0"/>
+      </body></worldbody>
+      <actuator><general name="rotor1" site="hub" gear="0 0 1 0 0 0"/></actuator></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    geo = vehicle_geometry(model)
+    assert set(geo.shapes) == {"boxes", "ellipsoids", "meshes"} and geo.discs is None
+    # a rotor with no cylinder at its site: a thin disc of 0.45 arm lengths, normal to its axis
+    disc = vehicle_geometry(model, ("rotor1",)).discs
+    assert np.allclose(disc["centers"], [[0.4, 0, 0]]) and np.allclose(disc["radii"], [0.18])
+    x, y, z, w = disc["quaternions"][0]
+    assert np.allclose(
+        [2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], [1, 0, 0]
+    )
+    assert len(geo.shapes["boxes"]["centers"]) == 1  # the hinged body's box is left out
+    assert np.allclose(geo.shapes["ellipsoids"]["centers"], [[0.5, 0.0, 0.3]])
+    assert np.allclose(geo.shapes["ellipsoids"]["half_sizes"], [[0.02] * 3])
+    assert geo.shapes["ellipsoids"]["colors"][0] == 0x0000FFFF
+    verts = geo.shapes["meshes"]["vertex_positions"]
+    tet = np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]])
+    expected = tet + np.array([0.5, 0.2, 0.0])
+    assert np.allclose(np.sort(verts, axis=0), np.sort(expected, axis=0), atol=1e-9)
+    assert geo.shapes["meshes"]["triangle_indices"].shape == (4, 3)
+
+
+def test_model_that_does_not_compile_alone_costs_the_geometry_only(tmp_path):
+    res = Simulation(make_scenario(sim={"duration_s": 0.1}, **TABLES)).run()
+    res.model_xml = '<mujoco><asset><mesh name="m" file="not_here.stl"/></asset></mujoco>'
+    with pytest.warns(UserWarning, match="no vehicle geometry"):
+        write_rrd(res, tmp_path / "f.rrd")
+    data = _read(tmp_path / "f.rrd")
+    assert "/world/vehicle" in data and "/position" in data
+    assert not any(p.startswith("/world/vehicle/geometry") for p in data)
+
+
 def test_logged_in_columns_not_rows(flown):
     """One data chunk per entity: what send_columns produces (rr.log would make one per row)."""
     out, _, _ = flown
@@ -141,7 +279,7 @@ def test_logged_in_columns_not_rows(flown):
     for chunk in rr.chunk.RrdReader(out / "flight.rrd").stream():
         if not chunk.is_static:
             counts[chunk.entity_path] += 1
-    assert counts["/position/x"] == 1 and counts["/rotors/rotor1"] == 1
+    assert counts["/position"] == 1 and counts["/rotors"] == 1
     assert counts["/world/vehicle"] == 1
 
 
@@ -183,8 +321,12 @@ def test_wrench_airframe_uses_actuators_root(tmp_path):
     res = Simulation(sc).run()
     write_rrd(res, tmp_path / "w.rrd")
     data = _read(tmp_path / "w.rrd")
-    assert {"/actuators/thrust", "/actuators/torque_x", "/faults/torque_z/gain_truth"} <= set(data)
+    assert {"/actuators/thrust", "/actuators/torque_x", "/faults/gain"} <= set(data)
+    names = data["/faults/gain"]["SeriesLines:names"][0][1]
+    assert names == ["thrust truth", "torque_x truth", "torque_y truth", "torque_z truth"]
     assert not any(p.startswith("/rotors") for p in data)
+    # its MJCF geometry is drawn, with no rotor discs to colour (it has no rotors)
+    assert "/world/vehicle/geometry/boxes" in data and "/world/vehicle/rotors" not in data
 
 
 def test_no_rrd_when_disabled(tmp_path):
@@ -195,10 +337,12 @@ def test_no_rrd_when_disabled(tmp_path):
 
 def test_change_points():
     x = np.array([1.0] * 10 + [0.5] * 10 + [0.2] * 20)
-    keep = change_points(x)[0]
-    assert list(keep) == [0, 9, 10, 19, 20, 39]
-    assert change_points(np.sin(np.arange(40.0)))[0] is None
-    assert change_points(np.full(40, np.nan))[0] is None  # NaN never equals itself: dense
+    assert list(change_points(x)) == [0, 9, 10, 19, 20, 39]
+    assert change_points(np.sin(np.arange(40.0))) is None
+    assert change_points(np.full(40, np.nan)) is None  # NaN never equals itself: dense
+    # columns changing at different samples: the union, so every column is exact
+    y = np.column_stack([x, np.array([0.0] * 30 + [1.0] * 10)])
+    assert list(change_points(y)) == [0, 9, 10, 19, 20, 29, 30, 39]
 
 
 def test_replay_prints_how_to_without_display(flown, monkeypatch, capsys):

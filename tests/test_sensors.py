@@ -71,3 +71,17 @@ def test_attitude_noise_is_a_small_rotation_with_unit_norm():
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
     # the rotation angle per axis ≈ 2 × vector part: std ≈ 0.01 rad
     np.testing.assert_allclose((2 * q[:, 1:]).std(axis=0), 0.01, rtol=0.1)
+
+
+def test_attitude_bias_is_the_body_rotation_it_names():
+    # level hover keyframe, bias 0.02 rad about body x: the quaternion is exp(½ δ) = (cos 0.01,
+    # sin 0.01, 0, 0) and the Euler reading is roll 0.02 exactly (to round-off)
+    suite, data = _suite(SensorsSpec(attitude=SensorSpec(bias=(0.02, 0.0, 0.0))))
+    q0 = data.sensordata[suite._adr["attitude"]:suite._adr["attitude"] + 4].copy()
+    m = suite.read(0.0, 0)
+    w, x, y, z = q0
+    c, s = np.cos(0.01), np.sin(0.01)
+    np.testing.assert_allclose(m.quat_wxyz, [w * c - x * s, w * s + x * c, y * c + z * s,
+                                             z * c - y * s], atol=1e-15)
+    assert abs(q0[1]) < 1e-12 and abs(q0[2]) < 1e-12  # the keyframe is level
+    assert m.euler_rpy[0] == pytest.approx(0.02, abs=1e-12)

@@ -127,7 +127,8 @@ def test_overlay_text_truth_and_diagnosis():
         stub.observer = None
         assert rend.overlay_lines(stub)[2][0] == "diagnosed: (no observer)"
         # a degraded (not failed) rotor is drawn orange
-        assert rend._health(stub.faults, 0) is DEGRADED and rend._health(stub.faults, 2) is FAILED
+        assert rend.rotor_health(stub.faults, 0) is DEGRADED
+        assert rend.rotor_health(stub.faults, 2) is FAILED
     finally:
         rend.close()
 

@@ -1,4 +1,4 @@
-"""Command line: ``uav-mj fly | list | replay | campaign | report``.
+"""Command line: ``uav-mj fly | view | list | replay | campaign | report``.
 
 Bad input (a scenario key, a flag, a model name) exits with status 2 and one line on stderr
 naming the file, the key and what was expected; a diverged flight exits with status 3 after
@@ -73,7 +73,16 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--no-rrd", action="store_true", help="do not write flight.rrd")
     f.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
 
-    sub.add_parser("list", help="list airframes, controllers, observers and scenarios")
+    v = sub.add_parser("view", help="fly one scenario live in MuJoCo's viewer (needs a display)")
+    v.add_argument("scenario", help="scenario TOML file (see scenarios/)")
+    v.add_argument("--speed", type=_number(float, "--speed"), default=1.0,
+                   help="times real time (default 1)")
+    v.add_argument("--seed", type=_number(int, "--seed", zero_ok=True), default=None)
+    v.add_argument("--duration", type=_number(float, "--duration"), default=None, help="s")
+    v.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario key (repeatable), as for fly")
+
+    sub.add_parser("list", help="list airframes, controllers, observers, scenarios, gym ids")
 
     r = sub.add_parser("replay", help="open a run's Rerun recording")
     r.add_argument("run_dir")
@@ -88,6 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--resume", action="store_true")
     c.add_argument("--save-runs", action="store_true", help="keep each flight's run folder")
     c.add_argument("--quiet", action="store_true")
+    c.add_argument("--max-flights", type=_number(int, "--max-flights"), default=None,
+                   help="fly only the first N flights of the plan (a reduced run)")
 
     rp = sub.add_parser("report", help="write the markdown report of a campaign")
     rp.add_argument("campaign_dir")
@@ -138,6 +149,14 @@ def _cmd_fly(a: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_view(a: argparse.Namespace) -> int:
+    from uav_mj.scenario import load_scenario
+    from uav_mj.viewer import view
+
+    sc = load_scenario(a.scenario, list(a.set), seed=a.seed, duration=a.duration)
+    return view(sc, speed=a.speed)
+
+
 def _cmd_list() -> int:
     from uav_mj.control.kernel import KernelController
     from uav_mj.control.registry import GROUPS, available
@@ -164,6 +183,13 @@ def _cmd_list() -> int:
         print(line)
     scen = sorted(p.name for p in SCENARIOS_DIR.glob("*.toml"))
     print("scenarios:   " + (", ".join(scen) if scen else "(none)") + f"  (in {SCENARIOS_DIR})")
+    try:  # the optional extra "gym"
+        from uav_mj.gym import ENV_IDS, GENERIC_ID
+    except ImportError as exc:
+        print(f"gym ids:     (gymnasium not installed: pip install -e '.[gym]'; {exc})")
+    else:
+        print("gym ids:     " + ", ".join([e.id for e in ENV_IDS] + [GENERIC_ID])
+              + "  (import uav_mj.gym; README \"Gymnasium\")")
     return 0
 
 
@@ -194,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.cmd == "fly":
             return _cmd_fly(args)
+        if args.cmd == "view":
+            return _cmd_view(args)
         if args.cmd == "list":
             return _cmd_list()
         if args.cmd == "replay":
@@ -201,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.cmd == "campaign":
             return _cmd_campaign(args)
         if args.cmd == "report":
-            from uav_mj.report import main_report
+            from uav_mj.campaign.report import main_report
 
             return main_report(args)
     except ConfigError as exc:

@@ -23,11 +23,21 @@ from typing import Literal
 
 import mujoco
 import numpy as np
+from numba import njit
 
 from uav_mj.config import rng
-from uav_mj.profiles import Profile
+from uav_mj.profiles import ROW_N, Profile, value_at
 
 AXES = {"x": 0, "y": 1, "z": 2}
+#: disturbance kind → its code in the profile rows' ``type`` column (the owner is the axis)
+DIST_KIND = {"force": 0, "accel": 1, "torque": 2, "ang_accel": 3}
+#: rows of gust noise drawn at a time (:meth:`Environment.draw_gust_block`)
+GUST_BLOCK = 4096
+
+# layout of the packed parameters P (float64) read by apply_into / disturbance_into
+(E_MASS, E_I, E_DL, E_DQ, E_DA, E_A, E_B, E_MEAN, E_ND, E_ACTIVE, E_HAS_DRAG, E_GUSTS,
+ E_VERT) = 0, 1, 4, 7, 10, 13, 14, 15, 18, 19, 20, 21, 22
+ENVP_N = 23
 
 
 @dataclass(frozen=True)
@@ -52,6 +62,144 @@ class WindSpec:
     gust_std: float = field(default=0.0, metadata=rng(ge=0, doc="m/s, per axis"))
     gust_tau_s: float = field(default=1.0, metadata=rng(gt=0, doc="correlation time, s"))
     vertical_gusts: bool = False
+
+
+@njit(cache=True)
+def gust_step(P, gust, noise, row):
+    """One physics step of the gusts: per axis the first-order Gauss–Markov process
+    ``g ← a g + b n``, ``a = exp(−dt/τ)``, ``b = σ √(1 − a²)`` (stationary std σ, correlation
+    time τ: a first-order low-pass of white noise, one pole per axis, the simplest form of the
+    Dryden turbulence spectrum of MIL-F-8785C, *Flying Qualities of Piloted Airplanes*, US DoD,
+    1980), ``n`` the standard normal draws of row ``row`` of the flat gust noise table;
+    vertical gusts only when enabled."""
+    a = P[E_A]
+    b = P[E_B]
+    gust[0] = a * gust[0] + b * noise[3 * row]
+    gust[1] = a * gust[1] + b * noise[3 * row + 1]
+    gust[2] = (a * gust[2] + b * noise[3 * row + 2]) if P[E_VERT] != 0.0 else 0.0
+
+
+@njit(cache=True)
+def apply_into(P, rows, t, R, qvel, gust, xfrc, wind_w, dist_f, dist_t):
+    """The external wrench at ``t`` into ``xfrc`` (world force, world torque at the CoM).
+
+    Disturbances (profile rows, owner = axis, type = :data:`DIST_KIND`): force in world axes,
+    ``accel`` as ``m d`` (seed 000's d1 enters z̈ as written), torque in body axes, ``ang_accel``
+    as ``I d``; the body torque is rotated to world by ``R`` (``data.xmat`` of the body,
+    row-major). Drag (README "Physics"): with the air-relative body velocity
+    ``v_r = Rᵀ (v − w)``, ``w = mean + gust``, ``F_b = −(D_lin ∘ v_r + D_quad ∘ |v_r| ∘ v_r)``
+    and ``τ_b = −D_ang ∘ ω_b`` (``qvel`` of the free joint: world linear, body angular
+    velocity). The gust state must already be stepped (:func:`gust_step`). Writes the truth
+    the recorder logs: ``wind_w``, ``dist_f``/``dist_t`` (world disturbance force/torque).
+    """
+    if P[E_ACTIVE] == 0.0:
+        return
+    fw0 = 0.0
+    fw1 = 0.0
+    fw2 = 0.0
+    tb0 = 0.0
+    tb1 = 0.0
+    tb2 = 0.0
+    for k in range(int(P[E_ND])):
+        o = k * ROW_N
+        v = value_at(rows, o, t)
+        if v == 0.0:
+            continue
+        kind = rows[o + 1]
+        a = int(rows[o])
+        if kind == 0.0:  # force, world
+            if a == 0:
+                fw0 += v
+            elif a == 1:
+                fw1 += v
+            else:
+                fw2 += v
+        elif kind == 1.0:  # accel, world: m d
+            mv = P[E_MASS] * v
+            if a == 0:
+                fw0 += mv
+            elif a == 1:
+                fw1 += mv
+            else:
+                fw2 += mv
+        elif kind == 2.0:  # torque, body
+            if a == 0:
+                tb0 += v
+            elif a == 1:
+                tb1 += v
+            else:
+                tb2 += v
+        else:  # ang_accel, body: I d
+            iv = P[E_I + a] * v
+            if a == 0:
+                tb0 += iv
+            elif a == 1:
+                tb1 += iv
+            else:
+                tb2 += iv
+    dist_f[0] = fw0
+    dist_f[1] = fw1
+    dist_f[2] = fw2
+    # body-frame disturbance torque to world
+    tw0 = R[0] * tb0 + R[1] * tb1 + R[2] * tb2
+    tw1 = R[3] * tb0 + R[4] * tb1 + R[5] * tb2
+    tw2 = R[6] * tb0 + R[7] * tb1 + R[8] * tb2
+    dist_t[0] = tw0
+    dist_t[1] = tw1
+    dist_t[2] = tw2
+    if P[E_HAS_DRAG] != 0.0:
+        wx = P[E_MEAN] + gust[0]
+        wy = P[E_MEAN + 1] + gust[1]
+        wz = P[E_MEAN + 2] + gust[2]
+        wind_w[0] = wx
+        wind_w[1] = wy
+        wind_w[2] = wz
+        vx = qvel[0] - wx
+        vy = qvel[1] - wy
+        vz = qvel[2] - wz
+        # world → body
+        bx = R[0] * vx + R[3] * vy + R[6] * vz
+        by = R[1] * vx + R[4] * vy + R[7] * vz
+        bz = R[2] * vx + R[5] * vy + R[8] * vz
+        fbx = -(P[E_DL] * bx + P[E_DQ] * abs(bx) * bx)
+        fby = -(P[E_DL + 1] * by + P[E_DQ + 1] * abs(by) * by)
+        fbz = -(P[E_DL + 2] * bz + P[E_DQ + 2] * abs(bz) * bz)
+        fw0 += R[0] * fbx + R[1] * fby + R[2] * fbz
+        fw1 += R[3] * fbx + R[4] * fby + R[5] * fbz
+        fw2 += R[6] * fbx + R[7] * fby + R[8] * fbz
+        tbx = -P[E_DA] * qvel[3]
+        tby = -P[E_DA + 1] * qvel[4]
+        tbz = -P[E_DA + 2] * qvel[5]
+        tw0 += R[0] * tbx + R[1] * tby + R[2] * tbz
+        tw1 += R[3] * tbx + R[4] * tby + R[5] * tbz
+        tw2 += R[6] * tbx + R[7] * tby + R[8] * tbz
+    xfrc[0] = fw0
+    xfrc[1] = fw1
+    xfrc[2] = fw2
+    xfrc[3] = tw0
+    xfrc[4] = tw1
+    xfrc[5] = tw2
+
+
+@njit(cache=True)
+def disturbance_into(P, rows, t, out, o):
+    """The channel disturbance ``[d_z (m/s²), d_φ, d_θ, d_ψ (rad/s²)]`` at ``t`` into
+    ``out[o:o + 4]``: what the oracle grants (a z force as F/m, a body torque as τ/I)."""
+    for c in range(4):
+        out[o + c] = 0.0
+    for k in range(int(P[E_ND])):
+        r = k * ROW_N
+        v = value_at(rows, r, t)
+        kind = rows[r + 1]
+        a = int(rows[r])
+        if kind == 1.0 and a == 2:
+            out[o] += v
+        elif kind == 0.0 and a == 2:
+            out[o] += v / P[E_MASS]
+        elif kind == 3.0:
+            out[o + 1 + a] += v
+        elif kind == 2.0:
+            out[o + 1 + a] += v / P[E_I + a]
 
 
 class Environment:
@@ -90,104 +238,71 @@ class Environment:
         self.wind_w = np.array(wind.mean_w, dtype=float)
         self.dist_force_w = np.zeros(3)
         self.dist_torque_w = np.zeros(3)
-        self._gust = [0.0, 0.0, 0.0]
         self._a = math.exp(-self.dt / wind.gust_tau_s)
         self._b = wind.gust_std * math.sqrt(1.0 - self._a * self._a)
-        self._noise = np.empty((0, 3))
+        self.has_gusts = self.has_drag and wind.gust_std > 0
+        #: The gust state (world, m/s), stepped by :func:`gust_step`.
+        self.gust = np.zeros(3)
+        #: The disturbance schedule as profile rows (owner = axis, type = DIST_KIND code).
+        rows = [s_.profile.row(float(AXES[s_.axis]), float(DIST_KIND[s_.kind]))
+                for s_ in self.dist]
+        self.rows = np.array(rows, dtype=float).ravel() if rows else np.zeros(ROW_N)
+        self.params = self.pack()
+        # MjData's buffers never move: views of the body's rows, made once
+        self._xfrc = data.xfrc_applied[body_id]
+        self._xmat = data.xmat[body_id]
+        self._noise = np.empty(0)
         self._k = 0
+
+    def pack(self) -> np.ndarray:
+        """The parameter vector :func:`apply_into` and :func:`disturbance_into` read (``E_*``)."""
+        P = np.zeros(ENVP_N)
+        P[E_MASS] = self.mass
+        P[E_I:E_I + 3] = self.I
+        P[E_DL:E_DL + 3] = self.D_lin
+        P[E_DQ:E_DQ + 3] = self.D_quad
+        P[E_DA:E_DA + 3] = self.D_ang
+        P[E_A], P[E_B] = self._a, self._b
+        P[E_MEAN:E_MEAN + 3] = self.wind.mean_w
+        P[E_ND] = len(self.dist)
+        P[E_ACTIVE] = self.active
+        P[E_HAS_DRAG] = self.has_drag
+        P[E_GUSTS] = self.has_gusts
+        P[E_VERT] = self.wind.vertical_gusts
+        return P
+
+    def draw_gust_block(self) -> np.ndarray:
+        """The next :data:`GUST_BLOCK` rows (× 3 axes) of standard normal gust noise. Both
+        callbacks draw in these blocks, in this order, so they read the same numbers."""
+        return self._rng.standard_normal((GUST_BLOCK, 3))
 
     def reset(self) -> None:
         self._rng.bit_generator.state = self._seed_state
-        self._gust = [0.0, 0.0, 0.0]
+        self.gust[:] = 0.0
         if self.wind.gust_std > 0:
             # start the gust process in its stationary distribution
-            self._gust = list(self._rng.standard_normal(3) * self.wind.gust_std)
-        self._noise = np.empty((0, 3))
+            self.gust[:] = self._rng.standard_normal(3) * self.wind.gust_std
+        self._noise = np.empty(0)
         self._k = 0
         self.wind_w[:] = self.wind.mean_w
         self.data.xfrc_applied[self.body] = 0.0
 
-    def _gust_step(self) -> None:
-        if self._k >= len(self._noise):
-            self._noise = self._rng.standard_normal((4096, 3))
-            self._k = 0
-        n = self._noise[self._k]
-        self._k += 1
-        a, b, g = self._a, self._b, self._gust
-        g[0] = a * g[0] + b * n[0]
-        g[1] = a * g[1] + b * n[1]
-        g[2] = (a * g[2] + b * n[2]) if self.wind.vertical_gusts else 0.0
-
     def disturbance(self, t: float) -> np.ndarray:
         """Channel disturbance [d_z (m/s²), d_φ, d_θ, d_ψ (rad/s²)] at t, for the oracle."""
         d = np.zeros(4)
-        for s in self.dist:
-            v = s.profile(t)
-            if s.kind == "accel" and s.axis == "z":
-                d[0] += v
-            elif s.kind == "force" and s.axis == "z":
-                d[0] += v / self.mass
-            elif s.kind == "ang_accel":
-                d[1 + AXES[s.axis]] += v
-            elif s.kind == "torque":
-                d[1 + AXES[s.axis]] += v / self.I[AXES[s.axis]]
+        disturbance_into(self.params, self.rows, float(t), d, 0)
         return d
 
     def apply(self, t: float) -> None:
         """Write the total external wrench at time ``t`` (called every physics step)."""
         if not self.active:
             return
+        if self.has_gusts:
+            if self._k >= len(self._noise) // 3:
+                self._noise = self.draw_gust_block().ravel()
+                self._k = 0
+            gust_step(self.params, self.gust, self._noise, self._k)
+            self._k += 1
         d = self.data
-        xf = d.xfrc_applied[self.body]
-        R = d.xmat[self.body].tolist()
-        fw = [0.0, 0.0, 0.0]
-        tb = [0.0, 0.0, 0.0]
-        for s in self.dist:
-            v = s.profile(t)
-            if v == 0.0:
-                continue
-            a = AXES[s.axis]
-            if s.kind == "force":
-                fw[a] += v
-            elif s.kind == "accel":
-                fw[a] += self.mass * v
-            elif s.kind == "torque":
-                tb[a] += v
-            else:
-                tb[a] += self.I[a] * v
-        self.dist_force_w[:] = fw
-        # body-frame disturbance torque to world
-        tw = [
-            R[0] * tb[0] + R[1] * tb[1] + R[2] * tb[2],
-            R[3] * tb[0] + R[4] * tb[1] + R[5] * tb[2],
-            R[6] * tb[0] + R[7] * tb[1] + R[8] * tb[2],
-        ]
-        self.dist_torque_w[:] = tw
-        if self.has_drag:
-            if self.wind.gust_std > 0:
-                self._gust_step()
-            w = self.wind.mean_w
-            g = self._gust
-            wx, wy, wz = w[0] + g[0], w[1] + g[1], w[2] + g[2]
-            self.wind_w[0], self.wind_w[1], self.wind_w[2] = wx, wy, wz
-            qv = d.qvel.tolist()
-            # free joint: qvel[0:3] world linear velocity, qvel[3:6] body angular velocity
-            vx, vy, vz = qv[0] - wx, qv[1] - wy, qv[2] - wz
-            # world → body
-            bx = R[0] * vx + R[3] * vy + R[6] * vz
-            by = R[1] * vx + R[4] * vy + R[7] * vz
-            bz = R[2] * vx + R[5] * vy + R[8] * vz
-            Dl, Dq = self.D_lin, self.D_quad
-            fbx = -(Dl[0] * bx + Dq[0] * abs(bx) * bx)
-            fby = -(Dl[1] * by + Dq[1] * abs(by) * by)
-            fbz = -(Dl[2] * bz + Dq[2] * abs(bz) * bz)
-            fw[0] += R[0] * fbx + R[1] * fby + R[2] * fbz
-            fw[1] += R[3] * fbx + R[4] * fby + R[5] * fbz
-            fw[2] += R[6] * fbx + R[7] * fby + R[8] * fbz
-            Da = self.D_ang
-            tbx, tby, tbz = -Da[0] * qv[3], -Da[1] * qv[4], -Da[2] * qv[5]
-            tw[0] += R[0] * tbx + R[1] * tby + R[2] * tbz
-            tw[1] += R[3] * tbx + R[4] * tby + R[5] * tbz
-            tw[2] += R[6] * tbx + R[7] * tby + R[8] * tbz
-        xf[0], xf[1], xf[2] = fw
-        xf[3], xf[4], xf[5] = tw
+        apply_into(self.params, self.rows, float(t), self._xmat, d.qvel, self.gust, self._xfrc,
+                   self.wind_w, self.dist_force_w, self.dist_torque_w)

@@ -15,7 +15,7 @@ import numpy as np
 from uav_mj.analysis import convergence_time, total_variation_rate
 from uav_mj.analysis import rmse as _rmse
 from uav_mj.simulation import FlightResult
-from uav_mj.types import CLASS_NAMES
+from uav_mj.types import BIAS, CLASS_NAMES, FAILURE, GAIN_FAULT, HEALTHY, NOT_ISOLATED
 
 
 def tilt_deg(quat_wxyz: np.ndarray) -> np.ndarray:
@@ -115,12 +115,15 @@ def _episodes(flag: np.ndarray) -> int:
     return int(f[0] + np.count_nonzero(np.diff(f) == 1))
 
 
-def true_class(gain: float) -> str:
-    """Seed 001 §2 class of a true effectiveness 1 − β: failure (0), gain fault, healthy."""
+def true_class(gain: float, bias: float = 0.0) -> str:
+    """Seed 001 §2 class of a true effectiveness 1 − β: failure (0), gain fault, healthy; a
+    rotor with a nominal gain and a non-zero additive bias is in the bias class."""
     beta = 1.0 - gain
     if gain <= 1e-9:
-        return CLASS_NAMES[2]
-    return CLASS_NAMES[1] if beta >= BETA_HEALTHY else CLASS_NAMES[0]
+        return CLASS_NAMES[FAILURE]
+    if beta >= BETA_HEALTHY:
+        return CLASS_NAMES[GAIN_FAULT]
+    return CLASS_NAMES[BIAS] if abs(bias) > 1e-12 else CLASS_NAMES[HEALTHY]
 
 
 def diagnosis_metrics(
@@ -130,20 +133,33 @@ def diagnosis_metrics(
 
     Per trace sample and actuator the truth is *healthy* when its effectiveness is exactly
     nominal and it has no bias (``fault_gain == 1``, ``fault_bias == 0``), otherwise *faulty*;
-    the bank *flags* an actuator when ``fault_class > 0``.
+    the bank *flags* an actuator (raises an alarm) when ``fault_class > 0``; it *isolates* it
+    when the class is one that names a cause (gain fault, failure, bias), not "not isolated".
 
     Flight level (also without faults):
 
     * ``false_alarm_count``: episodes (runs of consecutive samples) in which the bank flags an
       actuator that is healthy in truth, summed over actuators;
     * ``false_alarm_time_s``: total time of those samples, summed over actuators (s);
-    * ``false_alarm_actuators``: the actuators concerned.
+    * ``false_alarm_actuators``: the actuators concerned;
+    * ``missed_detection_count``, ``wrong_isolation_count``, ``not_isolated_count``: the per-fault
+      flags below, summed over the faults that occurred (a missed detection is never counted as a
+      wrong isolation nor as a false alarm);
+    * ``faults_all_isolated``, ``detection_time_max_s``, ``beta_error_max``: over the faults that
+      move the truth, every one isolated correctly, the latest detection (NaN if one is missed)
+      and the largest β̂ error (False / NaN without such a fault).
 
     Per fault (``faults[k]`` of the scenario; its window runs from onset ``t0`` to the profile's
     ``t1`` or the end of the flight):
 
     * ``detection_time_s``: first time in the window at which the bank flags the fault's
       actuator, minus ``t0`` (NaN if never);
+    * ``missed_detection``: the fault occurred and the bank raised no alarm at all in its window
+      (no actuator flagged);
+    * ``not_isolated``: an alarm was raised but the fault's actuator ends the window in the
+      "not isolated" class;
+    * ``wrong_isolation``: an alarm was raised, and the fault's actuator is not isolated at the end
+      of the window while a healthy one is flagged;
     * ``isolation_correct``: the fault's actuator is flagged at the end of the window, and no
       actuator that is healthy in truth is flagged anywhere in the window (another truly faulty
       actuator may be: seed 001 Fig. 7 has two);
@@ -166,6 +182,7 @@ def diagnosis_metrics(
     flagged = fc > 0
     false_flag = flagged & ~truth_faulty
     per_act = [_episodes(false_flag[:, j]) for j in range(fc.shape[1])]
+    isolating = flagged & (fc != NOT_ISOLATED)
     flight = {
         "false_alarm_count": int(sum(per_act)),
         "false_alarm_time_s": float(np.count_nonzero(false_flag) * dt),
@@ -182,6 +199,7 @@ def diagnosis_metrics(
         idx = np.flatnonzero(win)
         if not len(idx):
             item.update(detection_time_s=math.nan, isolation_correct=False,
+                        missed_detection=False, not_isolated=False, wrong_isolation=False,
                         isolated_actuator="none", diagnosed_class=None, true_class=None,
                         beta_error=math.nan, beta_hat=math.nan, beta_true=math.nan)
             items.append(item)
@@ -189,8 +207,11 @@ def diagnosis_metrics(
         hit = idx[flagged[idx, j]]
         det = float(t[hit[0]] - t0) if len(hit) else math.nan
         last = idx[-1]
-        flagged_end = bool(flagged[last, j])
+        flagged_end = bool(isolating[last, j])
         wrong = bool(false_flag[idx].any())
+        alarm = bool(flagged[idx].any())
+        # a fault whose profile never moves the truth (a loss of 0) cannot be missed
+        real = bool(truth_faulty[idx, j].any())
         if flagged_end:
             isolated = names[j]
         else:
@@ -202,13 +223,25 @@ def diagnosis_metrics(
         beta_true = 1.0 - gain[tail, j]
         item.update(
             detection_time_s=det,
+            missed_detection=real and not alarm,
+            not_isolated=bool(fc[last, j] == NOT_ISOLATED),
+            wrong_isolation=bool(alarm and not flagged_end and false_flag[last].any()),
             isolation_correct=bool(flagged_end and not wrong),
             isolated_actuator=isolated,
             diagnosed_class=CLASS_NAMES[int(fc[last, j])] if fc[last, j] >= 0 else None,
-            true_class=true_class(float(gain[last, j])),
+            true_class=true_class(float(gain[last, j]), float(bias[last, j])),
             beta_error=float(np.mean(np.abs(beta_hat - beta_true))),
             beta_hat=float(np.mean(beta_hat)),
             beta_true=float(np.mean(beta_true)),
         )
         items.append(item)
+    for key in ("missed_detection", "wrong_isolation", "not_isolated"):
+        flight[f"{key}_count"] = int(sum(bool(it[key]) for it in items))
+    # several faults in one flight (campaigns/hex_fault_pairs.toml): all of them at once
+    real = [it for f, it in zip(faults, items, strict=True)
+            if truth_faulty[:, names.index(f.actuator)].any()]
+    flight["faults_all_isolated"] = bool(real) and all(it["isolation_correct"] for it in real)
+    flight["detection_time_max_s"] = (max(it["detection_time_s"] for it in real)
+                                      if real else math.nan)
+    flight["beta_error_max"] = max((it["beta_error"] for it in real), default=math.nan)
     return flight, items

@@ -13,10 +13,13 @@ AIRFRAMES = ("pixhawk_quad", "tilted_hex", "wrench_quad")
 
 
 def airframe_xml(name: str) -> Path:
-    """Path of ``models/<name>/<name>.xml``; a clear error for an unknown name."""
+    """Path of ``models/<name>/<name>.xml``, or of a user's MJCF file when ``name`` is one (the
+    scenario resolved it, README "Airframes"); a clear error for anything else."""
     from uav_mj.errors import ConfigError
 
     if name not in AIRFRAMES:
+        if name.lower().endswith(".xml") and Path(name).is_file():
+            return Path(name)
         raise ConfigError(
             f"unknown airframe {name!r}; expected one of {', '.join(AIRFRAMES)}", key="airframe"
         )

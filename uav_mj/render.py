@@ -467,7 +467,7 @@ class FlightRenderer:
         halo = HEALTHY  # worst health of the actuators acting at the CoM (wrench channels)
         halo_diag = False
         for i in range(sim.model.nu):
-            col = self._health(faults, i)
+            col = self.rotor_health(faults, i)
             f = self._forces.get(i)
             diagnosed = diag is not None and diag.fault_class[i] > 0
             if f is None or f.at_com:
@@ -509,7 +509,7 @@ class FlightRenderer:
                 mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CYLINDER, s, c, R, rgba)
 
     @staticmethod
-    def _health(faults: Any, i: int) -> tuple:
+    def rotor_health(faults: Any, i: int) -> tuple:
         """Truth colour of actuator ``i``: failed, degraded (loss or bias) or healthy."""
         if faults.failed[i] or faults.gain[i] == 0.0:
             return FAILED

@@ -1,35 +1,44 @@
 """The Rerun recording of a flight (``flight.rrd``), logged in columns after the flight.
 
 Nothing is logged inside the physics loop: the finished trace (arrays at the control rate, see
-:mod:`uav_mj.trace`) is sent with one ``send_columns`` call per entity. A Rerun row costs a row
-id and a time stamp whatever it holds, so what is plotted together shares an entity, and a
-piecewise-constant series (fault truth, a hover reference) is logged only at the samples on
-both sides of each change, which reproduces it exactly.
+:mod:`uav_mj.trace`) is sent with one ``send_columns`` call per entity. Rerun's cost is mostly
+per row of each entity (a row id and a time stamp, compressed and written), so each plot of the
+default blueprint is one entity holding all its series as one multi-instance ``Scalars``
+column, and an entity whose series are all piecewise constant (fault truth, the diagnosed
+class) is logged only at the samples on both sides of each change, which reproduces it exactly.
+The vehicle is the airframe's own MJCF geometry, logged once (static) in the vehicle frame and
+moved by one ``Transform3D`` column.
 
 Timeline ``sim_time`` (a duration: seconds of simulated time). Entity tree (docs/outputs.md),
-SI units as in ``trace.npz``; ``<act>`` is each actuator's MJCF name (``rotor1`` …; the channels
-``thrust``, ``torque_x`` … of a wrench airframe live under ``actuators/`` instead of ``rotors/``)::
+SI units as in ``trace.npz``; ``<act>`` is each actuator's MJCF name (``rotor1`` …)::
 
-    position/{x,y,z}               series x, x_ref …        m      pos_w, ref_pos_w
-    attitude/{roll,pitch,yaw}      series roll, roll_des …  rad    euler_rpy, desired_rpy
-    rates/{p,q,r}                                           rad/s  omega_b
-    rotors/<act>                   series cmd, applied      N      thrust_cmd, actuator_force
-    faults/<act>/gain_truth, faults/<act>/bias_truth               fault_gain, fault_bias
-    faults/<act>/gain_est, faults/<act>/class  (with a bank)       est_gain, fault_class
-    faults/onsets                  TextLog: scheduled fault onsets (truth)
-    diagnosis                      TextLog: the observer bank's events (and a divergence)
-    world/vehicle                  Transform3D (pos_w, quat_wxyz) at ≤ 200 Hz, with
-      body, heading, arms, rotors    static geometry (rotor circles coloured by fault truth),
-      thrust                         arrows ∝ applied force (at ≤ 50 Hz)
-    world/path, world/reference    LineStrips3D: flown and reference paths (≤ 4000 points)
-    video                          AssetVideo (flight.mp4) + VideoFrameReference per frame
-    scenario                       TextDocument: the resolved scenario (TOML)
+    position                  x, y, z, x_ref, y_ref, z_ref           m      pos_w, ref_pos_w
+    attitude                  roll, pitch, yaw, roll_des …           rad    euler_rpy, desired_rpy
+    rates                     p, q, r                                rad/s  omega_b
+    rotors                    <act> cmd …, <act> applied …           N      thrust_cmd,
+                                                                            actuator_force
+    actuators/<act>           cmd, applied (a wrench airframe's channels, instead of rotors)
+    faults/gain               <act> truth …, <act> estimate … (bank)        fault_gain, est_gain
+    faults/bias               <act> bias …                           N      fault_bias
+    faults/class              <act> class … (with a bank)                   fault_class
+    faults/onsets             TextLog: scheduled fault onsets (truth)
+    diagnosis                 TextLog: the observer bank's events (and a divergence)
+    world/vehicle             Transform3D (pos_w, quat_wxyz) at ≤ 200 Hz, moving
+      geometry/{boxes,capsules,cylinders,ellipsoids,meshes}   the MJCF visual geoms (static)
+      rotors                  the rotor discs, coloured by fault truth where it changes
+      thrust                  arrows ∝ applied force (at ≤ 50 Hz)
+    world/path, world/reference   LineStrips3D: flown and reference paths (≤ 4000 points)
+    video                     AssetVideo (flight.mp4) + VideoFrameReference per frame
+    scenario                  TextDocument: the resolved scenario (TOML)
 """
 
 from __future__ import annotations
 
+import functools
 import time
 import uuid
+import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -83,68 +92,73 @@ Series = tuple[str, int, str, tuple[int, int, int]]  # trace key, column, legend
 def scalar_entities(res: FlightResult) -> dict[str, list[Series]]:
     """Entity path → its series (trace key, column, legend name, colour), in logging order.
 
-    What is plotted together shares an entity (one time column and one row id per sample for
-    all its series, which is what a Rerun row costs): each position axis with its reference,
-    each attitude angle with the controller's desired value, each actuator's command with the
-    force MuJoCo applied.
+    Each entity is one multi-instance ``Scalars`` column: one row id and one time stamp per
+    sample for all its series. Rerun's cost is mostly per row of each entity (a 20 000-sample
+    entity costs about as much as 10 more series in it), so there is one entity per plot of
+    the default blueprint: the flown position with its reference, the attitude with the
+    controller's desired one, the body rates, every rotor's command and applied force (one plot:
+    a faulty rotor's pair splits, the others overlap; a wrench airframe's channels differ in
+    unit and keep one entity and plot each), the effectiveness truth with the bank's estimate,
+    the bias truth and the diagnosed class. An entity whose series are all piecewise constant
+    is logged only around its changes.
     """
     out: dict[str, list[Series]] = {}
-    for k, ax in enumerate("xyz"):
-        c = _AXIS_RGB[ax]
-        out[f"position/{ax}"] = [
-            ("pos_w", k, ax, c),
-            ("ref_pos_w", k, f"{ax}_ref", _lighter(c)),
-        ]
-    for k, a in enumerate(("roll", "pitch", "yaw")):
-        c = _RPY_RGB[a]
-        out[f"attitude/{a}"] = [
-            ("euler_rpy", k, a, c),
-            ("desired_rpy", k, f"{a}_des", _lighter(c)),
-        ]
-    for k, a in enumerate("pqr"):
-        out[f"rates/{a}"] = [("omega_b", k, a, _PQR_RGB[a])]
-    root = actuator_root(res)
+    xyz, rpy = "xyz", ("roll", "pitch", "yaw")
+    out["position"] = [("pos_w", k, a, _AXIS_RGB[a]) for k, a in enumerate(xyz)] + [
+        ("ref_pos_w", k, f"{a}_ref", _lighter(_AXIS_RGB[a])) for k, a in enumerate(xyz)
+    ]
+    out["attitude"] = [("euler_rpy", k, a, _RPY_RGB[a]) for k, a in enumerate(rpy)] + [
+        ("desired_rpy", k, f"{a}_des", _lighter(_RPY_RGB[a])) for k, a in enumerate(rpy)
+    ]
+    out["rates"] = [("omega_b", k, a, _PQR_RGB[a]) for k, a in enumerate("pqr")]
     tr = res.trace
     has_bank = bool(len(tr["fault_class"])) and bool((tr["fault_class"] >= 0).any())
     names = res.params.actuator_names
-    for i, name in enumerate(names):
-        c = _hue(i, len(names))
-        out[f"{root}/{name}"] = [
-            ("thrust_cmd", i, "cmd", _darker(c)),
-            ("actuator_force", i, "applied", c),
+    hue = [_hue(i, len(names)) for i in range(len(names))]
+    if actuator_root(res) == "rotors":
+        out["rotors"] = [
+            ("thrust_cmd", i, f"{n} cmd", _darker(hue[i])) for i, n in enumerate(names)
+        ] + [("actuator_force", i, f"{n} applied", hue[i]) for i, n in enumerate(names)]
+    else:
+        for i, n in enumerate(names):
+            out[f"actuators/{n}"] = [
+                ("thrust_cmd", i, "cmd", _darker(hue[i])),
+                ("actuator_force", i, "applied", hue[i]),
+            ]
+    out["faults/gain"] = [
+        ("fault_gain", i, f"{n} truth", _darker(hue[i])) for i, n in enumerate(names)
+    ]
+    if has_bank:
+        out["faults/gain"] += [
+            ("est_gain", i, f"{n} estimate", hue[i]) for i, n in enumerate(names)
         ]
-    for i, name in enumerate(names):
-        c = _hue(i, len(names))
-        out[f"faults/{name}/gain_truth"] = [("fault_gain", i, f"{name} gain (truth)", _darker(c))]
-        out[f"faults/{name}/bias_truth"] = [("fault_bias", i, f"{name} bias (truth)", _darker(c))]
-        if has_bank:
-            out[f"faults/{name}/gain_est"] = [("est_gain", i, f"{name} gain (estimated)", c)]
-            out[f"faults/{name}/class"] = [("fault_class", i, f"{name} class", c)]
+    out["faults/bias"] = [
+        ("fault_bias", i, f"{n} bias", _darker(hue[i])) for i, n in enumerate(names)
+    ]
+    if has_bank:
+        out["faults/class"] = [
+            ("fault_class", i, f"{n} class", hue[i]) for i, n in enumerate(names)
+        ]
     return out
 
 
-def change_points(x: np.ndarray) -> list[np.ndarray | None]:
-    """Per column of ``x`` (n,) or (n, k): the indices that describe it exactly if it is
-    piecewise constant, else None (log it at full rate).
+def change_points(x: np.ndarray) -> np.ndarray | None:
+    """The sample indices that describe ``x`` (n,) or (n, k) exactly if it is piecewise
+    constant, else None (log it at full rate).
 
-    The first and last samples and the samples on both sides of every change: drawn with
-    linear interpolation, or queried latest-at, they give the full-rate series back exactly.
-    A column is sparse when that keeps at most a quarter of its samples.
+    The first and last samples and the samples on both sides of every change of any column:
+    drawn with linear interpolation, or queried latest-at, they give the full-rate series back
+    exactly. ``x`` is sparse when that keeps at most a quarter of its samples.
     """
     X = x.reshape(len(x), -1)
     n = len(X)
     if n < 8:
-        return [None] * X.shape[1]
-    diff = X[1:] != X[:-1]  # NaN != NaN: a NaN series is never sparse
-    counts = diff.sum(axis=0)
-    out: list[np.ndarray | None] = []
-    for j, c in enumerate(counts):
-        if 2 * c + 2 > n // 4:
-            out.append(None)
-            continue
-        ch = np.flatnonzero(diff[:, j]) + 1
-        out.append(np.unique(np.concatenate(([0, n - 1], ch - 1, ch))))
-    return out
+        return None
+    # NaN != NaN: a NaN series is never sparse
+    ch = np.flatnonzero((X[1:] != X[:-1]).any(axis=1)) + 1
+    if 2 * len(ch) + 2 > n // 4:
+        return None
+    return np.unique(np.concatenate(([0, n - 1], ch - 1, ch)))
 
 
 def _packed(rgb: tuple[int, int, int]) -> int:
@@ -181,20 +195,21 @@ def default_blueprint(res: FlightResult, *, video: bool = False) -> rrb.Blueprin
         rrb.TimeSeriesView(origin="attitude", name="Attitude (rad)"),
         rrb.TimeSeriesView(origin="rates", name="Body rates (rad/s)"),
     )
-    unit = "N" if root == "rotors" else "N, N·m"
-    rotor_views = [rrb.TimeSeriesView(origin=f"{root}/{n}", name=f"{n} ({unit})") for n in names]
+    if root == "rotors":
+        actuators: Any = rrb.TimeSeriesView(
+            origin="rotors", name="Rotor thrust: cmd vs applied (N)"
+        )
+    else:
+        actuators = rrb.Grid(
+            *[rrb.TimeSeriesView(origin=f"actuators/{n}", name=f"{n} (N, N·m)") for n in names],
+            grid_columns=2,
+        )
     right = rrb.Vertical(
-        rrb.Grid(*rotor_views, grid_columns=2),
+        actuators,
+        rrb.TimeSeriesView(origin="faults/gain", name="Effectiveness: truth vs estimate"),
         rrb.TimeSeriesView(
             origin="faults",
-            contents=[f"faults/{n}/gain_truth" for n in names]
-            + [f"faults/{n}/gain_est" for n in names],
-            name="Effectiveness: truth vs estimate",
-        ),
-        rrb.TimeSeriesView(
-            origin="faults",
-            contents=[f"faults/{n}/bias_truth" for n in names]
-            + [f"faults/{n}/class" for n in names],
+            contents=["faults/bias", "faults/class"],
             name="Bias (truth) and diagnosed class",
         ),
         row_shares=[2, 1, 1],
@@ -211,22 +226,11 @@ def default_blueprint(res: FlightResult, *, video: bool = False) -> rrb.Blueprin
     )
 
 
-def _circle_b(center: np.ndarray, axis: np.ndarray, radius: float, n: int = 24) -> np.ndarray:
-    """A circle of ``radius`` about ``center`` in the plane normal to ``axis`` (body frame)."""
-    a = axis / (np.linalg.norm(axis) or 1.0)
-    ref = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    u = np.cross(a, ref)
-    u /= np.linalg.norm(u)
-    v = np.cross(a, u)
-    th = np.linspace(0.0, 2 * np.pi, n + 1)
-    return center + radius * (np.outer(np.cos(th), u) + np.outer(np.sin(th), v))
-
-
 def _decimate(n: int, max_n: int) -> np.ndarray:
     """Indices of at most ``max_n`` evenly spaced samples out of ``n`` (first and last kept)."""
     if n <= max_n:
         return np.arange(n)
-    return np.unique(np.linspace(0, n - 1, max_n).round().astype(int))
+    return np.linspace(0, n - 1, max_n).round().astype(int)  # spaced > 1 apart: distinct
 
 
 def _every(n: int, step: int) -> np.ndarray:
@@ -235,19 +239,219 @@ def _every(n: int, step: int) -> np.ndarray:
     return idx if not n or idx[-1] == n - 1 else np.append(idx, n - 1)
 
 
-def _health_rgb(gain: np.ndarray, bias: np.ndarray) -> np.ndarray:
-    """(n, nu, 3) uint8: green healthy, orange degraded, red failed (truth)."""
-    out = np.empty((*gain.shape, 3), dtype=np.uint8)
-    out[:] = _HEALTHY
-    deg = (gain < 1.0 - 1e-9) | (np.abs(bias) > 1e-12)
-    out[deg] = _DEGRADED
-    out[gain <= 0.0] = _FAILED
+#: MuJoCo's viewer shows geom groups 0–2 by default (the airframes put collision geoms in 3).
+VISUAL_GROUPS = (0, 1, 2)
+_HEALTH_PACKED = np.array([_packed(c) for c in (_HEALTHY, _DEGRADED, _FAILED)], dtype=np.uint32)
+
+
+@dataclass(frozen=True)
+class VehicleGeometry:
+    """The visual geoms of the vehicle's root body (and the bodies welded to it), in its frame.
+
+    ``shapes`` maps an archetype (``boxes``, ``capsules``, ``cylinders``, ``ellipsoids``,
+    ``meshes``) to its keyword arguments; ``discs`` holds the rotor discs, one per actuator in
+    actuator order (the cylinder geom at each rotor's site; a thin disc drawn from the rotor's
+    position and axis where the model has none), taken out of ``cylinders``.
+    """
+
+    shapes: dict[str, dict[str, Any]]
+    discs: dict[str, np.ndarray] | None
+
+
+def _rgba(model: Any, g: int) -> np.ndarray:
+    """A geom's colour as MuJoCo's viewer draws it: its material's unless its own is set."""
+    rgba = model.geom_rgba[g]
+    mat = model.geom_matid[g]
+    if mat >= 0 and np.allclose(rgba, (0.5, 0.5, 0.5, 1.0)):
+        return model.mat_rgba[mat]
+    return rgba
+
+
+def _pack_rgba(rgba: np.ndarray) -> np.ndarray:
+    c = np.clip(np.round(np.asarray(rgba, dtype=float) * 255.0), 0, 255).astype(np.uint32)
+    c = c.reshape(-1, 4)
+    return (c[:, 0] << 24) | (c[:, 1] << 16) | (c[:, 2] << 8) | c[:, 3]
+
+
+def _z_to_xyzw(a: np.ndarray) -> np.ndarray:
+    """The shortest rotation taking +z to the unit vector ``a``, as a quaternion (x, y, z, w)."""
+    q = np.array([-a[1], a[0], 0.0, 1.0 + a[2]])  # (z × a, 1 + z·a), normalised below
+    n = np.linalg.norm(q)
+    return np.array([1.0, 0.0, 0.0, 0.0]) if n < 1e-9 else q / n
+
+
+def vehicle_geometry(model: Any, rotors: tuple[str, ...] = ()) -> VehicleGeometry:
+    """Export the compiled model's visual geoms of the vehicle, once, for static logging.
+
+    The vehicle is the body with the free joint; every geom whose body is welded to it (no joint
+    of its own in between) is placed in the vehicle's frame from the model's reference pose
+    (``mj_kinematics`` at ``qpos0``). A geom on a jointed child body would need its own pose
+    per sample, which the trace does not hold: such geoms are left out.
+
+    ``rotors``: names of the rotor actuators (site transmissions), whose discs are coloured by
+    fault truth; each gets the cylinder geom centred within its radius of the actuator's site
+    with its axis along the site's z (the thrust axis), the widest if several (the propeller,
+    not the motor), or else a thin disc of 0.45 arm lengths at the site.
+    """
+    import mujoco
+
+    free = np.flatnonzero(model.jnt_type == mujoco.mjtJoint.mjJNT_FREE)
+    if not len(free):
+        return VehicleGeometry({}, None)
+    root = int(model.jnt_bodyid[free[0]])
+    welded = np.zeros(model.nbody, dtype=bool)
+    welded[root] = True
+    for b in range(root + 1, model.nbody):  # parents come before children in MuJoCo's order
+        welded[b] = welded[model.body_parentid[b]] and model.body_jntnum[b] == 0
+    d = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, d)
+    r0 = d.xmat[root].reshape(3, 3)
+    p0 = d.xpos[root]
+    geoms = [
+        g
+        for g in range(model.ngeom)
+        if welded[model.geom_bodyid[g]] and model.geom_group[g] in VISUAL_GROUPS
+    ]
+    pos = {g: r0.T @ (d.geom_xpos[g] - p0) for g in geoms}
+    rot = {g: r0.T @ d.geom_xmat[g].reshape(3, 3) for g in geoms}
+
+    def quat_xyzw(r: np.ndarray) -> np.ndarray:
+        q = np.empty(4)
+        mujoco.mju_mat2Quat(q, r.ravel())
+        return quat_wxyz_to_xyzw(q)
+
+    gt = mujoco.mjtGeom
+    by_type: dict[int, list[int]] = {}
+    for g in geoms:
+        by_type.setdefault(int(model.geom_type[g]), []).append(g)
+    discs: dict[str, np.ndarray] | None = None
+    taken: set[int] = set()
+    if rotors:
+        sites = []
+        for name in rotors:
+            a = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+            sites.append(int(model.actuator_trnid[a, 0]))
+        site_p = np.array([r0.T @ (d.site_xpos[s] - p0) for s in sites])
+        site_z = np.array([r0.T @ d.site_xmat[s].reshape(3, 3)[:, 2] for s in sites])
+        arm = float(np.max(np.linalg.norm(site_p, axis=1)))
+        cyl = by_type.get(int(gt.mjGEOM_CYLINDER), [])
+        cols: dict[str, list[Any]] = {k: [] for k in ("centers", "quaternions", "radii", "lengths")}
+        for sp, sz in zip(site_p, site_z, strict=True):
+            near = [
+                g
+                for g in cyl
+                if g not in taken
+                and np.linalg.norm(pos[g] - sp) < model.geom_size[g][0]
+                and abs(rot[g][:, 2] @ sz) > 0.99
+            ]
+            if near:
+                g = max(near, key=lambda g: model.geom_size[g][0])
+                taken.add(g)
+                disc = (pos[g], quat_xyzw(rot[g]), model.geom_size[g][0], 2 * model.geom_size[g][1])
+            else:
+                disc = (sp, _z_to_xyzw(sz), 0.45 * arm, 0.004 * arm)
+            for k, v in zip(("centers", "quaternions", "radii", "lengths"), disc, strict=True):
+                cols[k].append(v)
+        discs = {k: np.array(v, dtype=float) for k, v in cols.items()}
+
+    def common(gs: list[int]) -> dict[str, Any]:
+        return {
+            "quaternions": np.array([quat_xyzw(rot[g]) for g in gs]),
+            "colors": _pack_rgba(np.array([_rgba(model, g) for g in gs])),
+        }
+
+    shapes: dict[str, dict[str, Any]] = {}
+    gs = by_type.get(int(gt.mjGEOM_BOX), [])
+    if gs:
+        shapes["boxes"] = {
+            "half_sizes": model.geom_size[gs],
+            "centers": np.array([pos[g] for g in gs]),
+            **common(gs),
+        }
+    gs = by_type.get(int(gt.mjGEOM_CAPSULE), [])
+    if gs:  # Rerun's capsule runs from its translation along +z; MuJoCo's is centred
+        shapes["capsules"] = {
+            "lengths": 2 * model.geom_size[gs, 1],
+            "radii": model.geom_size[gs, 0],
+            "translations": np.array([pos[g] - rot[g][:, 2] * model.geom_size[g][1] for g in gs]),
+            **common(gs),
+        }
+    gs = [g for g in by_type.get(int(gt.mjGEOM_CYLINDER), []) if g not in taken]
+    if gs:
+        shapes["cylinders"] = {
+            "lengths": 2 * model.geom_size[gs, 1],
+            "radii": model.geom_size[gs, 0],
+            "centers": np.array([pos[g] for g in gs]),
+            **common(gs),
+        }
+    gs = by_type.get(int(gt.mjGEOM_ELLIPSOID), []) + by_type.get(int(gt.mjGEOM_SPHERE), [])
+    if gs:
+        sphere = (model.geom_type[gs] == gt.mjGEOM_SPHERE)[:, None]
+        size = model.geom_size[gs]
+        shapes["ellipsoids"] = {
+            "half_sizes": np.where(sphere, size[:, :1], size),  # a sphere: size = (r, 0, 0)
+            "centers": np.array([pos[g] for g in gs]),
+            **common(gs),
+        }
+    gs = by_type.get(int(gt.mjGEOM_MESH), [])
+    if gs:  # one mesh: every mesh geom's triangles, moved into the vehicle frame
+        verts, faces, vcol, base = [], [], [], 0
+        for g in gs:
+            m = model.geom_dataid[g]
+            va, fa = model.mesh_vertadr[m], model.mesh_faceadr[m]
+            v = model.mesh_vert[va : va + model.mesh_vertnum[m]]
+            f = model.mesh_face[fa : fa + model.mesh_facenum[m]]
+            verts.append(pos[g] + v @ rot[g].T)
+            faces.append(f + base)
+            vcol.append(np.full(len(v), _pack_rgba(_rgba(model, g))[0], dtype=np.uint32))
+            base += len(v)
+        shapes["meshes"] = {
+            "vertex_positions": np.concatenate(verts),
+            "triangle_indices": np.concatenate(faces),
+            "vertex_colors": np.concatenate(vcol),
+        }
+    return VehicleGeometry(shapes, discs)
+
+
+@functools.lru_cache(maxsize=8)
+def _geometry_archetypes(model_xml: str, rotors: tuple[str, ...]) -> list[tuple[str, Any]]:
+    """(entity path, static archetype) of a flight's model, built once per model and process:
+    a campaign records many flights of one airframe, and the arrays are the same each time."""
+    import mujoco
+    import rerun as rr
+
+    geo = vehicle_geometry(mujoco.MjModel.from_xml_string(model_xml), rotors)
+    archetype = {
+        "boxes": rr.Boxes3D,
+        "capsules": rr.Capsules3D,
+        "cylinders": rr.Cylinders3D,
+        "ellipsoids": rr.Ellipsoids3D,
+        "meshes": rr.Mesh3D,
+    }
+    out = []
+    for name, kw in geo.shapes.items():
+        solid = {} if name == "meshes" else {"fill_mode": "solid"}
+        out.append((f"world/vehicle/geometry/{name}", archetype[name](**kw, **solid)))
+    if geo.discs is not None:
+        # no colour here: it is temporal (fault truth), and static data would shadow it
+        out.append(
+            (
+                "world/vehicle/rotors",
+                rr.Cylinders3D(**geo.discs, labels=list(rotors), fill_mode="solid"),
+            )
+        )
     return out
 
 
+def health_state(gain: np.ndarray, bias: np.ndarray) -> np.ndarray:
+    """(n, nu) int: 0 healthy, 1 degraded (gain below 1 or a bias), 2 failed (gain ≤ 0), truth."""
+    deg = (gain < 1.0 - 1e-9) | (np.abs(bias) > 1e-12)
+    return deg.astype(np.int8) + (gain <= 0.0)
+
+
 def _log_vehicle(rec: rr.RecordingStream, res: FlightResult, t: np.ndarray) -> None:
-    """Pose (≤ 200 Hz), static body geometry, rotor health colours where they change, thrust
-    arrows (≤ 50 Hz)."""
+    """Pose (≤ 200 Hz), the static MJCF geometry, rotor health colours where they change,
+    thrust arrows (≤ 50 Hz)."""
     import rerun as rr
 
     tr, p = res.trace, res.params
@@ -261,80 +465,53 @@ def _log_vehicle(rec: rr.RecordingStream, res: FlightResult, t: np.ndarray) -> N
         ),
         strict=True,
     )
+    rotors = tuple(p.actuator_names) if p.kind == "rotor" else ()
+    shapes: list[tuple[str, Any]] = []
+    try:
+        shapes = _geometry_archetypes(res.model_xml, rotors) if res.model_xml else []
+    except ValueError as exc:  # a scene whose assets live only in memory: no 3-D vehicle
+        warnings.warn(
+            f"flight.rrd: no vehicle geometry, the flight's model does not compile alone ({exc})",
+            stacklevel=2,
+        )
+    for path, arch in shapes:
+        rec.log(path, arch, static=True, strict=True)
+    if not rotors:
+        return
+    # disc colour = fault truth, sent only at the samples where some rotor's state changes
+    state = health_state(tr["fault_gain"], tr["fault_bias"])
+    if len(state) and any(path == "world/vehicle/rotors" for path, _ in shapes):
+        change = np.flatnonzero(np.any(np.diff(state, axis=0, prepend=state[:1] - 1), axis=1))
+        rec.send_columns(
+            "world/vehicle/rotors",
+            indexes=[time_column(t[change])],
+            columns=rr.Cylinders3D.columns(colors=_HEALTH_PACKED[state[change]].ravel()).partition(
+                np.full(len(change), p.nu)
+            ),
+            strict=True,
+        )
+    # thrust arrows (vehicle frame), decimated: the 3-D view needs no 1 kHz
     pos_b = np.asarray(p.rotor_pos_b, dtype=float)
     axis_b = np.asarray(p.rotor_axis_b, dtype=float)
-    arm = float(np.max(np.linalg.norm(pos_b, axis=1))) if len(pos_b) else 0.0
-    size = arm if arm > 1e-6 else 0.15  # wrench airframes act at the CoM: a nominal size
+    arm = float(np.max(np.linalg.norm(pos_b, axis=1)))
+    idx = _every(len(t), max(1, round(1.0 / (ARROW_RATE_HZ * dt))))
+    force = tr["actuator_force"][idx]
+    hover = np.maximum(np.abs(np.asarray(p.hover_ctrl, dtype=float)), 1e-6)
+    scale = 0.8 * arm / hover  # hover thrust = 0.8 arm lengths
+    vec = force[:, :, None] * scale[None, :, None] * axis_b[None]
+    rec.send_columns(
+        "world/vehicle/thrust",
+        indexes=[time_column(t[idx])],
+        columns=rr.Arrows3D.columns(vectors=vec.reshape(-1, 3)).partition(np.full(len(idx), p.nu)),
+        strict=True,
+    )
+    # the origins (the rotor hubs) do not move in the vehicle frame: static, with the style
     rec.log(
-        "world/vehicle/body",
-        rr.Boxes3D(
-            half_sizes=[[0.3 * size, 0.3 * size, 0.08 * size]],
-            colors=_packed((60, 60, 70)),
-            fill_mode="solid",
-        ),
+        "world/vehicle/thrust",
+        rr.Arrows3D.from_fields(origins=pos_b, radii=0.008, colors=_packed((250, 180, 0))),
         static=True,
         strict=True,
     )
-    rec.log(
-        "world/vehicle/heading",
-        rr.Arrows3D(
-            vectors=[[0.6 * size, 0.0, 0.0]], colors=_packed((220, 30, 30)), radii=0.01 * size
-        ),
-        static=True,
-        strict=True,
-    )
-    is_rotor = p.kind == "rotor"
-    if is_rotor and arm > 1e-6:
-        rec.log(
-            "world/vehicle/arms",
-            rr.LineStrips3D(
-                [[[0.0, 0.0, 0.0], list(c)] for c in pos_b],
-                colors=_packed((40, 40, 45)),
-                radii=0.012,
-            ),
-            static=True,
-            strict=True,
-        )
-        circles = [_circle_b(pos_b[i], axis_b[i], 0.45 * arm) for i in range(p.nu)]
-        rec.log(
-            "world/vehicle/rotors",
-            rr.LineStrips3D(circles, radii=0.006, labels=list(p.actuator_names)),
-            static=True,
-            strict=True,
-        )
-        # rotor colour = fault truth, logged only where it changes
-        rgb = _health_rgb(tr["fault_gain"], tr["fault_bias"])
-        change = np.flatnonzero(np.any(np.diff(rgb, axis=0, prepend=rgb[:1] + 1) != 0, axis=(1, 2)))
-        if len(change):
-            rec.send_columns(
-                "world/vehicle/rotors",
-                indexes=[time_column(t[change])],
-                columns=rr.LineStrips3D.columns(colors=rgb[change].reshape(-1, 3)).partition(
-                    np.full(len(change), p.nu)
-                ),
-                strict=True,
-            )
-        # thrust arrows (body frame), decimated: the 3-D view needs no 1 kHz
-        idx = _every(len(t), max(1, round(1.0 / (ARROW_RATE_HZ * dt))))
-        force = tr["actuator_force"][idx]
-        hover = np.maximum(np.abs(np.asarray(p.hover_ctrl, dtype=float)), 1e-6)
-        scale = 0.8 * arm / hover  # hover thrust = 0.8 arm lengths
-        vec = force[:, :, None] * scale[None, :, None] * axis_b[None]
-        org = np.broadcast_to(pos_b, vec.shape)
-        rec.send_columns(
-            "world/vehicle/thrust",
-            indexes=[time_column(t[idx])],
-            columns=rr.Arrows3D.columns(
-                vectors=vec.reshape(-1, 3), origins=np.ascontiguousarray(org).reshape(-1, 3)
-            ).partition(np.full(len(idx), p.nu)),
-            strict=True,
-        )
-        rec.log(
-            "world/vehicle/thrust",
-            rr.Arrows3D.from_fields(radii=0.008, colors=_packed((250, 180, 0))),
-            static=True,
-            strict=True,
-        )
 
 
 def write_rrd(
@@ -384,13 +561,9 @@ def write_rrd(
             d_scalar = rr.Scalars.descriptor_scalars()
             d_name = rr.SeriesLines.descriptor_names()
             d_color = rr.SeriesLines.descriptor_colors()
-            keys = dict.fromkeys(key for ser in entities.values() for key, *_ in ser)
-            sparse = {k: change_points(tr[k]) for k in keys}
             for ent, ser in entities.items():
                 k = len(ser)
-                X = np.empty((len(t), k))
-                for m, (key, col, _, _) in enumerate(ser):
-                    X[:, m] = tr[key][:, col]
+                X = np.column_stack([tr[key][:, col] for key, col, _, _ in ser]).astype(float)
                 rec.log(
                     ent,
                     [
@@ -404,12 +577,11 @@ def write_rrd(
                     static=True,
                     strict=True,
                 )
-                keeps = [sparse[key][col] for key, col, _, _ in ser]
+                keep = change_points(X)
                 index = tc
-                if all(kp is not None for kp in keeps):
+                if keep is not None:
                     # piecewise constant: the samples around each change are the series
                     n_sparse += 1
-                    keep = np.unique(np.concatenate(keeps))
                     index, X = time_column(t[keep]), X[keep]
                 offs = np.arange(0, k * len(X) + 1, k, dtype=np.int32)
                 rec.send_columns(

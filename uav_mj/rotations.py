@@ -2,7 +2,8 @@
 
 MuJoCo quaternions are scalar first (w, x, y, z); scipy's are scalar last. Euler angles are
 ZYX (yaw ψ, pitch θ, roll φ) as in seed 002 eq. 1, returned in the order (φ, θ, ψ).
-Written with ``math`` on floats because they run every control step.
+Written with ``math`` on floats because they run every control step; :func:`rpy_of` is the one
+Euler formula, compiled, that the sensors (both control callbacks) and the helpers below call.
 """
 
 from __future__ import annotations
@@ -10,11 +11,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 
-def quat_to_rpy(q: np.ndarray) -> tuple[float, float, float]:
-    """ZYX Euler angles (roll, pitch, yaw), rad, of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else q
+@njit(cache=True, inline="always")
+def rpy_of(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """ZYX Euler angles (roll, pitch, yaw), rad, of the unit quaternion (w, x, y, z)."""
     roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     s = 2.0 * (w * y - z * x)
     pitch = math.asin(1.0 if s > 1.0 else (-1.0 if s < -1.0 else s))
@@ -22,14 +24,24 @@ def quat_to_rpy(q: np.ndarray) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
+def quat_to_rpy(q: np.ndarray) -> tuple[float, float, float]:
+    """ZYX Euler angles (roll, pitch, yaw), rad, of a unit quaternion (w, x, y, z)."""
+    w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else q
+    return rpy_of(float(w), float(x), float(y), float(z))
+
+
+@njit(cache=True)
+def _rpy_rows(q: np.ndarray, out: np.ndarray) -> None:
+    for i in range(q.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = rpy_of(q[i, 0], q[i, 1], q[i, 2], q[i, 3])
+
+
 def quat_to_rpy_array(q: np.ndarray) -> np.ndarray:
-    """Vectorised :func:`quat_to_rpy` for (N, 4) quaternions → (N, 3) angles."""
-    q = np.asarray(q, dtype=float)
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return np.stack([roll, pitch, yaw], axis=1)
+    """:func:`quat_to_rpy` of (N, 4) quaternions → (N, 3) angles."""
+    q = np.ascontiguousarray(q, dtype=float).reshape(-1, 4)
+    out = np.empty((q.shape[0], 3))
+    _rpy_rows(q, out)
+    return out
 
 
 def rpy_to_quat(roll: float, pitch: float, yaw: float) -> np.ndarray:

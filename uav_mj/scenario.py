@@ -32,23 +32,36 @@ Vec4 = tuple[float, float, float, float]
 
 @dataclass(frozen=True)
 class SimSpec:
-    airframe: str = field(metadata=rng(doc=", ".join(AIRFRAMES)))
+    #: a built-in name, or a path to a user's MJCF multirotor (relative to the scenario file's
+    #: folder, or absolute), stored resolved: README "Airframes"
+    airframe: str = field(metadata=rng(doc=", ".join(AIRFRAMES) + " or a path to an MJCF file"))
     duration_s: float = field(default=10.0, metadata=rng(gt=0, le=3600))
     dt_physics: float = field(default=0.001, metadata=rng(gt=0, le=0.01))
     seed: int = field(default=0, metadata=rng(ge=0))
     integrator: Literal["implicitfast", "implicit", "RK4", "Euler"] = "implicitfast"
     #: control-callback implementation: "python" (every component a Python object), "compiled"
-    #: (the same callback as machine code, uav_mj/fastpath.py; needs kernels for the controller
+    #: (the same callback as machine code, uav_mj/fastpath/; needs kernels for the controller
     #: and observer), "auto" (compiled when both have kernels, else python)
     backend: Literal["auto", "python", "compiled"] = "auto"
 
     def __post_parse__(self, source: str | None, prefix: str) -> None:
-        if self.airframe not in AIRFRAMES:
-            raise ConfigError(
-                f"unknown airframe {self.airframe!r}; expected one of {', '.join(AIRFRAMES)}",
-                source=source,
-                key=f"{prefix}.airframe",
-            )
+        if self.airframe in AIRFRAMES:
+            return
+        expected = f"expected one of {', '.join(AIRFRAMES)} or a path to an MJCF file (.xml)"
+        if not self.airframe.lower().endswith(".xml"):
+            raise ConfigError(f"unknown airframe {self.airframe!r}; {expected}",
+                              source=source, key=f"{prefix}.airframe")
+        path = Path(self.airframe).expanduser()
+        if not path.is_absolute():
+            # relative to the scenario file ("<test>"-like sources have no folder: the cwd)
+            src = Path(source) if source and not source.startswith("<") else None
+            path = (src.parent if src is not None else Path.cwd()) / path
+        path = path.resolve()
+        if not path.is_file():
+            raise ConfigError(f"airframe file {str(path)!r} does not exist; {expected}",
+                              source=source, key=f"{prefix}.airframe")
+        # stored absolute, so the run folder's scenario.toml flies the same file from anywhere
+        object.__setattr__(self, "airframe", str(path))
 
 
 @dataclass(frozen=True)
@@ -186,7 +199,7 @@ class _DistHead:
     axis: Literal["x", "y", "z"]
 
 
-def _set_dotted(
+def set_dotted(
     data: dict[str, Any],
     dotted: str,
     value: Any,
@@ -365,13 +378,13 @@ def load_scenario(
     data = read_toml(path, what="scenario file")
     for text in overrides:
         key, value = parse_override(text)
-        _set_dotted(data, key, value, source=src, origin=f"--set {text!r}")
+        set_dotted(data, key, value, source=src, origin=f"--set {text!r}")
     # --seed and --duration go through the same path as --set: a [sim] that is not a table is
     # the same one-line error
     if seed is not None:
-        _set_dotted(data, "sim.seed", seed, source=src, origin="--seed")
+        set_dotted(data, "sim.seed", seed, source=src, origin="--seed")
     if duration is not None:
-        _set_dotted(data, "sim.duration_s", duration, source=src, origin="--duration")
+        set_dotted(data, "sim.duration_s", duration, source=src, origin="--duration")
     return scenario_from_dict(data, source=src)
 
 

@@ -10,9 +10,13 @@ raises), which runs, in order:
    bank → controller (measurement + reference + diagnosis) → allocator → ``data.ctrl``,
 4. the recorder (truth, reference, measurements, estimates, commands, fault truth).
 
-That is the *Python* callback. ``sim.backend`` (default ``"auto"``) flies the same steps as
-machine code when the controller and observer have compiled twins (:mod:`uav_mj.fastpath`);
-the trace is the same (``tests/test_fastpath.py``), ≈ 10× sooner. After a compiled flight the
+That is the *Python* callback. Each component is one numba function in its own module (the
+fault layer, environment, sensors, reference, allocator, recorder :func:`uav_mj.trace.record_into`
+and the divergence checks :mod:`uav_mj.divergence`), which this callback calls through the
+component's object. ``sim.backend`` (default ``"auto"``) flies the same steps as machine code,
+calling the same functions, when the controller and observer have kernels
+(:mod:`uav_mj.fastpath`); the trace is the same, bit for bit (``tests/test_fastpath.py``),
+≈ 10× sooner. After a compiled flight the
 Python objects are brought up to date (trace, fault truth, diagnosis, and the controller's and
 observer's state through their kernels' ``unpack``), so ``sim`` reads as after a Python flight.
 
@@ -30,7 +34,6 @@ origin, and the trace would go on with a flight that did not happen.
 
 from __future__ import annotations
 
-import math
 import time
 import warnings
 from collections.abc import Callable
@@ -44,7 +47,14 @@ from uav_mj.allocation import PseudoInverseAllocator
 from uav_mj.config import located, parse, to_dict
 from uav_mj.control.controller import ControllerContext
 from uav_mj.control.registry import controller_class, observer_class
-from uav_mj.divergence import BAD_WARNINGS, VEL_LIMIT
+from uav_mj.divergence import (
+    BAD_WARNING_IDS,
+    COMMAND,
+    VEL_LIMIT,
+    check_state,
+    command_finite,
+    describe,
+)
 from uav_mj.environment import Environment
 from uav_mj.errors import ConfigError, DivergenceError
 from uav_mj.faults import FaultLayer
@@ -54,13 +64,11 @@ from uav_mj.rotations import rpy_to_quat
 from uav_mj.scenario import Scenario
 from uav_mj.scene import build_scene
 from uav_mj.sensors import SensorSuite
-from uav_mj.trace import Trace
+from uav_mj.trace import TABLE_FIELDS, Trace, record_into
 from uav_mj.types import Diagnosis, FaultBounds, ReferenceSample
 
-_BAD_WARNINGS = BAD_WARNINGS
-_BAD_LO = min(int(w) for w in _BAD_WARNINGS)
-_BAD_HI = max(int(w) for w in _BAD_WARNINGS) + 1
-_VEL_LIMIT = VEL_LIMIT
+_EMPTY = np.zeros(0)
+_EMPTY_INT = np.zeros(0, dtype=np.int64)
 
 
 @dataclass
@@ -116,6 +124,62 @@ def _observer_noise_from_sensors(gains: Any, sc: Scenario, dt_obs: float) -> Any
 
     gy, ac = sc.sensors.gyro, sc.sensors.accelerometer
     return fill(gy.std3(), ac.std3(), gyro_hold=hold(gy.rate_hz), acc_hold=hold(ac.rate_hz))
+
+
+@dataclass
+class Laws:
+    """A flight's controller and observer, built from its scenario (:func:`build_laws`)."""
+
+    controller: Any
+    ctrl_div: int  #: physics steps per control step
+    observer: Any | None = None
+    obs_div: int = 0  #: physics steps per observer step (0: no observer)
+    #: the observer's gains as flown (R filled in from the sensors)
+    observer_gains: dict[str, Any] | None = None
+
+
+def build_laws(
+    sc: Scenario,
+    params: NominalParams,
+    oracle: Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None,
+) -> Laws:
+    """The controller and observer of ``sc`` on ``params``: the one builder of both.
+
+    :class:`Simulation` flies what it returns; campaigns call it before their first flight, so
+    a controller that rejects an airframe, a knowledge mode or a gain set fails there once, by
+    the same rules (rates, gains, sensor-derived observer noise) as in the flight. ``oracle``
+    (the fault truth, ``knowledge = "oracle"`` only) is the simulation's; a check passes a
+    stand-in.
+    """
+    src = sc.source
+    dt = sc.sim.dt_physics
+    ctrl_div = _divider(sc.controller.rate_hz, dt, "controller.rate_hz", src)
+    cls = controller_class(sc.controller.name)
+    gains = parse(cls.Gains, sc.controller.gains, source=src, prefix="controller.gains")
+    knowledge = sc.controller.knowledge
+    ctx = ControllerContext(
+        params=params,
+        dt=ctrl_div * dt,
+        knowledge=knowledge,
+        bounds=FaultBounds(F=sc.controller.bounds_F, D=sc.controller.bounds_D),
+        oracle=oracle if knowledge == "oracle" else None,
+    )
+    laws = Laws(controller=cls(ctx, gains), ctrl_div=ctrl_div)
+    if sc.observer.enabled:
+        if params.kind != "rotor":
+            raise ConfigError(
+                f"the observer bank needs a rotor airframe; {params.airframe!r} has channel "
+                "actuators",
+                source=src,
+                key="observer.enabled",
+            )
+        laws.obs_div = _divider(sc.observer.rate_hz, dt, "observer.rate_hz", src)
+        ocls = observer_class(sc.observer.name)
+        og = parse(ocls.Gains, sc.observer.gains, source=src, prefix="observer.gains")
+        og = _observer_noise_from_sensors(og, sc, laws.obs_div * dt)
+        laws.observer_gains = to_dict(og)
+        laws.observer = ocls(params, og, laws.obs_div * dt)
+    return laws
 
 
 def _rest_height(model: mujoco.MjModel, body: int) -> float:
@@ -193,36 +257,10 @@ class Simulation:
         )
         self.sensors = SensorSuite(m, self.data, sc.sensors, rng_sensors)
 
-        self.ctrl_div = _divider(sc.controller.rate_hz, dt, "controller.rate_hz", src)
-        cls = controller_class(sc.controller.name)
-        gains = parse(cls.Gains, sc.controller.gains, source=src, prefix="controller.gains")
-        knowledge = sc.controller.knowledge
-        ctx = ControllerContext(
-            params=p,
-            dt=self.ctrl_div * dt,
-            knowledge=knowledge,
-            bounds=FaultBounds(F=sc.controller.bounds_F, D=sc.controller.bounds_D),
-            oracle=self._oracle if knowledge == "oracle" else None,
-        )
-        self.controller = cls(ctx, gains)
-
-        self.observer = None
-        self.observer_gains: dict[str, Any] | None = None
-        self.obs_div = 0
-        if sc.observer.enabled:
-            if p.kind != "rotor":
-                raise ConfigError(
-                    f"the observer bank needs a rotor airframe; {p.airframe!r} has channel "
-                    "actuators",
-                    source=src,
-                    key="observer.enabled",
-                )
-            self.obs_div = _divider(sc.observer.rate_hz, dt, "observer.rate_hz", src)
-            ocls = observer_class(sc.observer.name)
-            og = parse(ocls.Gains, sc.observer.gains, source=src, prefix="observer.gains")
-            og = _observer_noise_from_sensors(og, sc, self.obs_div * dt)
-            self.observer_gains = to_dict(og)
-            self.observer = ocls(p, og, self.obs_div * dt)
+        laws = build_laws(sc, p, oracle=self._oracle)
+        self.ctrl_div, self.controller = laws.ctrl_div, laws.controller
+        self.obs_div, self.observer = laws.obs_div, laws.observer
+        self.observer_gains = laws.observer_gains
 
         self.allocator = PseudoInverseAllocator(p.B4, p.ctrl_min, p.ctrl_max)
         self.n_steps = round(sc.sim.duration_s / dt)
@@ -249,6 +287,7 @@ class Simulation:
         self._ref = ReferenceSample()
         self._diag: Diagnosis | None = None
         self._u = np.zeros(p.nu)
+        self._wrench = np.zeros(4)
         self._step = 0
         self._j = 0
         self._fast: Any = None
@@ -293,6 +332,9 @@ class Simulation:
         d.qpos[3:7] = rpy_to_quat(*ini.rpy)
         d.qvel[0:3] = ini.vel_w
         d.qvel[3:6] = ini.omega_b
+        # nominal before the hover command is allocated: a previous flight may have left it
+        # rebuilt for a fault (the compiled callback works on the allocator's own state)
+        self.allocator.reset()
         if ini.motors == "hover":
             hover = self.allocator.allocate(np.array([self.params.weight, 0.0, 0.0, 0.0]))
             if m.na:
@@ -300,7 +342,6 @@ class Simulation:
             d.ctrl[:] = hover
         self.env.reset()
         self.sensors.reset()
-        self.allocator.reset()
         self.controller.reset()
         if self.observer is not None:
             self.observer.reset()
@@ -325,16 +366,13 @@ class Simulation:
         obs_tick = self.observer is not None and k % self.obs_div == 0
         if not (ctrl_tick or obs_tick):
             return
-        # the state check of every tick, where the compiled callback does it (fastpath.pre):
-        # both backends stop at the same tick and keep the same samples. The sums are a cheap
-        # filter (a NaN or a large component makes them fail); _check names the reason.
-        q = self._qvel.tolist()
-        if not (
-            abs(q[0]) + abs(q[1]) + abs(q[2]) + abs(q[3]) + abs(q[4]) + abs(q[5]) <= _VEL_LIMIT
-        ) or any(self._warn_n[_BAD_LO:_BAD_HI].tolist()):
+        # the state check of every tick, where the compiled callback does it (fastpath.pre),
+        # with the same function: both backends stop at the same tick and keep the same samples
+        code = check_state(self._warn_n, 1, BAD_WARNING_IDS, self._qvel, VEL_LIMIT)
+        if code:
             if self._j == 0:
                 self._check_first(t, d, k)
-            self._check(d)
+            raise DivergenceError(describe(code), t)
         meas = self.sensors.read(t, k)
         if obs_tick:
             self._diag = self.observer.step(t, meas, self._u)
@@ -351,79 +389,89 @@ class Simulation:
                 if know == "oracle":
                     self.allocator.set_effectiveness(self.faults.gain, self.faults.bias)
                 elif know == "estimated" and self._diag is not None:
-                    self.allocator.set_effectiveness(self._diag.est_gain)
+                    self.allocator.set_effectiveness(self._diag.est_gain, self._diag.est_bias)
             u = self.allocator.allocate(out, out=self._u)
             wrench = out
         else:
             u = self._u
             u[:] = out
-            wrench = self.params.B4 @ u
-        s = float(u.sum())
-        if not math.isfinite(s):
+            wrench = self.allocator.wrench(u, self._wrench)  # B u, as the compiled callback
+        if not command_finite(u, u.size):
             if self._j == 0:  # the trace keeps the state the flight started from
                 self._record(t, d, ref, meas, wrench)
-            raise DivergenceError(f"controller {c.name!r} returned a non-finite command {u}", t)
+            raise DivergenceError(describe(COMMAND, c.name, u), t)
         d.ctrl[:] = u
         self._record(t, d, ref, meas, wrench)
 
     def _record(
         self, t: float, d: mujoco.MjData, ref: ReferenceSample, meas: Any, wrench: Any
     ) -> None:
+        """One trace sample (:func:`uav_mj.trace.record_into`, as the compiled callback).
+
+        ``ref`` and ``meas`` are the samples just taken; the recorder reads them where they
+        are held, ``reference.buffer`` and ``sensors.buffer``.
+        """
         j = self._j
-        A = self.trace.arrays
-        if j >= len(A["t"]):
+        tr = self.trace
+        if j >= tr.n_max:
             return
         self._j = j + 1
-        self.trace.n = j + 1
-        A["t"][j] = t
-        A["pos_w"][j] = d.qpos[0:3]
-        A["quat_wxyz"][j] = d.qpos[3:7]
-        # packed blocks, split into the contract's named arrays by Trace.finalize
-        A["_qvel"][j] = d.qvel
-        A["_meas"][j] = self.sensors.buffer
-        A["ref_pos_w"][j] = ref.pos_w
-        A["ref_vel_w"][j] = ref.vel_w
-        A["ref_yaw"][j] = ref.yaw
-        A["desired_rpy"][j] = self.controller.desired_rpy
-        A["wrench_cmd"][j] = wrench
-        A["thrust_cmd"][j] = d.ctrl
-        if self._rec_faults:
-            A["fault_gain"][j] = self.faults.gain
-            A["fault_bias"][j] = self.faults.bias
-        if self._rec_wind:
-            A["wind_w"][j] = self.env.wind_w
-        if self._rec_tel:
-            A["ctrl_telemetry"][j] = self.controller.telemetry
-        if self._diag is not None:
-            A["est_gain"][j] = self._diag.est_gain
-            A["fault_class"][j] = self._diag.fault_class
-            if self._rec_obs_tel:
-                A["obs_telemetry"][j] = self.observer.telemetry
+        tr.n = j + 1
+        c, dg = self.controller, self._diag
+        has_diag = dg is not None
+        bad = record_into(
+            tr.table, j, t, d.qpos, d.qvel, self.sensors.buffer, self.reference.buffer,
+            np.asarray(c.desired_rpy, dtype=float), np.asarray(wrench, dtype=float), d.ctrl,
+            self.faults.gain, self.faults.bias, self.env.wind_w,
+            np.asarray(c.telemetry, dtype=float) if self._rec_tel else _EMPTY,
+            np.asarray(dg.est_gain, dtype=float) if has_diag else _EMPTY,
+            np.asarray(dg.fault_class, dtype=np.int64) if has_diag else _EMPTY_INT,
+            np.asarray(self.observer.telemetry, dtype=float)
+            if has_diag and self._rec_obs_tel else _EMPTY,
+            self._rec_faults, self._rec_wind, has_diag,
+        )
+        if bad >= 0:
+            name = TABLE_FIELDS[bad]
+            raise ValueError(f"trace {name!r}: a sample of {tr.arrays[name].shape[1:]} expected")
 
     def _check_first(self, t: float, d: mujoco.MjData, k: int) -> None:
-        """The state check at the first tick (an initial state beyond the limits): record that
-        state, without control (as fastpath.pre does), before stopping, so that the trace
-        shows what the flight started from."""
-        try:
-            self._check(d)
-        except DivergenceError:
-            meas = self.sensors.read(t, k)
-            self.reference.sample(t, self._ref)
-            self._record(t, d, self._ref, meas, np.zeros(4))
-            raise
+        """A failed state check at the first tick (an initial state beyond the limits): record
+        that state, without control (as fastpath.pre does), so that the trace shows what the
+        flight started from."""
+        meas = self.sensors.read(t, k)
+        self.reference.sample(t, self._ref)
+        self._record(t, d, self._ref, meas, np.zeros(4))
 
     # ------------------------------------------------------------------------------------
     def _check(self, d: mujoco.MjData) -> None:
-        w = d.warning.number
-        for i in _BAD_WARNINGS:
-            if w[i]:
-                name = mujoco.mjtWarning(i).name
-                raise DivergenceError(f"MuJoCo warning {name} (instability)", d.time)
-        q = d.qvel
-        if not (math.isfinite(q[0] + q[1] + q[2] + q[3] + q[4] + q[5])):
-            raise DivergenceError("non-finite velocity", d.time)
-        if max(abs(q[0]), abs(q[1]), abs(q[2]), abs(q[3]), abs(q[4]), abs(q[5])) > _VEL_LIMIT:
-            raise DivergenceError(f"velocity beyond {_VEL_LIMIT:g} (numerical blow-up)", d.time)
+        """The state check (:func:`uav_mj.divergence.check_state`); raises on a finding."""
+        code = check_state(d.warning.number, 1, BAD_WARNING_IDS, d.qvel, VEL_LIMIT)
+        if code:
+            raise DivergenceError(describe(code), d.time)
+
+    def advance(self, n: int) -> int:
+        """Fly ``n`` more physics steps on the Python callback, from where the flight is.
+
+        For code that steps a flight itself between :meth:`reset` and the end (the Gymnasium
+        environment, :mod:`uav_mj.gym`): the steps of :meth:`run`'s loop, without the final
+        sample. Returns the steps flown; a failed state check raises :class:`DivergenceError`.
+        """
+        if mujoco.get_mjcb_control() is not None:
+            raise RuntimeError("another MuJoCo control callback is installed; one flight at a time")
+        m, d, div, A = self.model, self.data, self.ctrl_div, self.trace.arrays
+        k0 = self._step
+        mujoco.set_mjcb_control(self._callback)
+        try:
+            while self._step < k0 + n:
+                j = self._j
+                # chunks end on control periods, as in run: each sample's actuator force is
+                # the one at the end of its period
+                mujoco.mj_step(m, d, min(div - self._step % div, k0 + n - self._step))
+                if j < self._j:
+                    A["actuator_force"][j] = d.actuator_force
+        finally:
+            mujoco.set_mjcb_control(None)
+        return self._step - k0
 
     def run(
         self,

@@ -59,8 +59,12 @@ class ReferenceSample:
     yaw_acc: float = 0.0
 
 
-#: Names of the diagnosis classes, indexed by ``Diagnosis.fault_class`` (0, 1, 2).
-CLASS_NAMES = ("healthy", "gain fault", "failure")
+#: Names of the diagnosis classes, indexed by ``Diagnosis.fault_class``, declared once: the
+#: metrics, the report, the Rerun log and the observers' event texts all read this tuple.
+#: The seed 001 bank uses 0–2; the joint diagnoser (controllers/observers/joint.py) all five.
+CLASS_NAMES = ("healthy", "gain fault", "failure", "bias", "not isolated")
+#: ``fault_class`` codes (indices into :data:`CLASS_NAMES`).
+HEALTHY, GAIN_FAULT, FAILURE, BIAS, NOT_ISOLATED = range(len(CLASS_NAMES))
 
 
 @dataclass(slots=True)
@@ -68,13 +72,17 @@ class Diagnosis:
     """Output of a fault-observer bank, per actuator.
 
     ``est_gain`` (nu,) is the estimated effectiveness 1 − β̂ (1 healthy, 0 failed);
-    ``fault_class`` (nu,) is 0 healthy, 1 gain fault, 2 failure; ``isolated`` is the index of the
-    actuator the bank blames (−1: none).
+    ``fault_class`` (nu,) indexes :data:`CLASS_NAMES` (0 healthy, 1 gain fault, 2 failure,
+    3 bias, 4 fault detected but not isolated: the residual is significant and no hypothesis
+    explains it, the actuator named is the likeliest); ``isolated`` is the index of the
+    actuator the bank blames (−1: none); ``est_bias`` (nu,) the estimated additive thrust bias
+    f̂ (N), or None for an observer that does not estimate one (the seed 001 bank).
     """
 
     est_gain: np.ndarray
     fault_class: np.ndarray
     isolated: int = -1
+    est_bias: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 The bank's law is written once, in this module, as the compiled function :func:`step` (numba):
 :meth:`EKFBank.step` packs its inputs into arrays and calls it, and the compiled flight path
-(``uav_mj/fastpath.py``) calls the same function from its ``cfunc``, so both callbacks fly the
+(``uav_mj/fastpath/``) calls the same function from its ``cfunc``, so both callbacks fly the
 same machine code. The EKF arithmetic it calls is :mod:`controllers.observers.ekf_filter`. For a
 debugger, run with ``NUMBA_DISABLE_JIT=1``: the step is then plain Python, line by line.
 
@@ -148,7 +148,7 @@ Arrays
 (parameters, constant for the flight) and ``S`` (every mutable quantity, plus scratch). The
 bank keeps its own pair (``kernel_P``, ``kernel_S``) and its attributes (``x``, ``P``, ...) are
 views into ``kernel_S``; :func:`unpack` writes a compiled flight's ``S`` into the bank
-(``uav_mj/fastpath.py``, ``CompiledFlight.sync``), after which it reads, and continues, as if it
+(``uav_mj/fastpath/``, ``CompiledFlight.sync``), after which it reads, and continues, as if it
 had made those steps itself.
 
 Events. Each class change is a record of ``EV_REC`` floats (t, rotor index, old class, new class,
@@ -1166,7 +1166,7 @@ class EKFBank:
 
     name = "ekf_bank"
     Gains = EKFBankGains
-    #: the module whose compiled ``step`` is this class's law (uav_mj/fastpath.py flies it)
+    #: the module whose compiled ``step`` is this class's law (uav_mj/fastpath/ flies it)
     kernel = __name__
 
     def __init__(self, params: NominalParams, gains: EKFBankGains | None = None,

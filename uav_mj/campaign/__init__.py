@@ -16,7 +16,7 @@ driver dies.
 One job per module, data flowing one way (``a ← b``: b imports a)::
 
     schema ← axes ← plan ← driver → executors → flight → schema
-                           driver → journal ← uav_mj.report ← driver
+                           driver → journal ← report ← driver
 
 * :mod:`~uav_mj.campaign.schema`: the campaign file's tables, the columns, Flight and Campaign
 * :mod:`~uav_mj.campaign.axes`: one ``[axes]`` entry parsed, checked and drawn
@@ -25,6 +25,7 @@ One job per module, data flowing one way (``a ← b``: b imports a)::
 * :mod:`~uav_mj.campaign.journal`: the journal, the table, atomic file writes, the file names
 * :mod:`~uav_mj.campaign.executors`: serial, process pool, Ray; worker start-up and watchdog
 * :mod:`~uav_mj.campaign.driver`: :func:`run_campaign`, resume, the plan files, the CLI entry
+* :mod:`~uav_mj.campaign.report`: ``report.md`` and its figures (``uav-mj report``)
 
 Output folder::
 
@@ -35,12 +36,11 @@ Output folder::
     OUT/results.parquet       the table, one row per flight, ordered by flight index
     OUT/flights/<id>/scenario.toml   every flight, written before the first one starts
     OUT/flights/<id>/...      trace.npz, metrics.json, model.xml with --save-runs; error.txt
-    OUT/report.md, OUT/*.png  see :mod:`uav_mj.report`
+    OUT/report.md, OUT/*.png  see :mod:`~uav_mj.campaign.report`
 
-The names below are imported on first use, not here: :mod:`uav_mj.report` imports
-:mod:`uav_mj.campaign.journal`, which runs this file first, and an eager import of the driver
-here would import the report back while it is half imported (a circle). Pool workers, which
-import :mod:`~uav_mj.campaign.executors` by path, then also load only what they fly with.
+The names below are imported on first use, not here, so that pool workers (which import
+:mod:`~uav_mj.campaign.executors` by path) and the report (which reads the results through
+:mod:`~uav_mj.campaign.journal` alone) load only what they use.
 """
 
 from __future__ import annotations

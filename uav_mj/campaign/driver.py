@@ -32,9 +32,9 @@ from uav_mj.campaign.journal import (
     write_table,
 )
 from uav_mj.campaign.plan import load_campaign
+from uav_mj.campaign.report import write_report
 from uav_mj.campaign.schema import Campaign
 from uav_mj.errors import ConfigError
-from uav_mj.report import write_report
 
 
 @dataclass(frozen=True)
@@ -333,6 +333,7 @@ def main_campaign(args: Any) -> int:
             resume=args.resume,
             save_runs=args.save_runs,
             quiet=args.quiet,
+            max_flights=getattr(args, "max_flights", None),
         )
     except KeyboardInterrupt as exc:
         r = exc.args[0] if exc.args and isinstance(exc.args[0], CampaignResult) else None

@@ -7,7 +7,7 @@ cannot be appended to flight by flight, while a line-oriented journal survives a
 (a torn last line is dropped on reading, and cut off into ``results.jsonl.torn`` before the next
 append). Parquet is what the report and users read: typed columns, nulls, one file.
 
-This module imports nothing else of the campaign package (nor :mod:`uav_mj.report`), so the
+This module imports nothing else of the campaign package (nor the report), so the
 report reads the results through it without an import circle.
 """
 

@@ -38,7 +38,7 @@ from uav_mj.campaign.schema import (
 from uav_mj.config import one_line, parse, read_text, read_toml
 from uav_mj.errors import ConfigError
 from uav_mj.paths import REPO_ROOT
-from uav_mj.scenario import Scenario, _set_dotted, scenario_from_dict, scenario_to_dict
+from uav_mj.scenario import Scenario, scenario_from_dict, scenario_to_dict, set_dotted
 
 # --- helpers ----------------------------------------------------------------------------------
 
@@ -147,69 +147,42 @@ _COMPONENTS_OK: set[str] = set()
 
 
 def _check_components(sc: Scenario) -> None:
-    """Build the flight's controller and observer as the simulation will (on the nominal
-    parameters of the bare airframe model), so that a controller that rejects this airframe,
-    knowledge mode or gain set fails here and not in every one of its flights.
+    """Build the flight's controller and observer with the simulation's own builder
+    (:func:`uav_mj.simulation.build_laws`, on the nominal parameters of the bare airframe
+    model), so that a controller that rejects this airframe, knowledge mode or gain set fails
+    here and not in every one of its flights.
 
-    Cached per distinct (airframe, controller, observer) table: a campaign has few of them.
+    Cached per distinct (airframe, controller, observer, sensors) table: a campaign has few.
     """
     from uav_mj.config import to_dict
-    from uav_mj.control.controller import ControllerContext
-    from uav_mj.control.registry import controller_class, observer_class
     from uav_mj.params import NominalParams
-    from uav_mj.types import FaultBounds
+    from uav_mj.simulation import build_laws
 
     key = json.dumps(
-        [sc.sim.airframe, sc.sim.dt_physics, to_dict(sc.controller), to_dict(sc.observer)],
+        [sc.sim.airframe, sc.sim.dt_physics, to_dict(sc.controller), to_dict(sc.observer),
+         to_dict(sc.sensors)],
         sort_keys=True,
     )
     if key in _COMPONENTS_OK:
         return
-    airframe, dt = sc.sim.airframe, sc.sim.dt_physics
+    airframe = sc.sim.airframe
     p = NominalParams.from_model(_airframe_model(airframe), airframe)
-    ctrl = sc.controller
-    cls = controller_class(ctrl.name)
-    gains = parse(cls.Gains, ctrl.gains, source=sc.source, prefix="controller.gains")
     nu = p.nu
 
     def oracle(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return np.ones(nu), np.zeros(nu), np.zeros(4)
 
-    ctx = ControllerContext(
-        params=p,
-        dt=round(1.0 / (ctrl.rate_hz * dt)) * dt,
-        knowledge=ctrl.knowledge,
-        bounds=FaultBounds(F=ctrl.bounds_F, D=ctrl.bounds_D),
-        oracle=oracle if ctrl.knowledge == "oracle" else None,
-    )
     try:
-        cls(ctx, gains)
+        build_laws(sc, p, oracle=oracle)
     except ConfigError:
         raise
-    except Exception as exc:  # a bug would fail every flight of this controller: say it now
+    except Exception as exc:  # a bug would fail every flight of this law: say it now
+        laws = f"controller {sc.controller.name!r}" + (
+            f" or observer {sc.observer.name!r}" if sc.observer.enabled else "")
         raise ConfigError(
-            f"controller {ctrl.name!r} cannot be built for {airframe}: {type(exc).__name__}: {exc}",
+            f"{laws} cannot be built for {airframe}: {type(exc).__name__}: {exc}",
             key="controller",
         ) from exc
-    obs = sc.observer
-    if obs.enabled:
-        if p.kind != "rotor":
-            raise ConfigError(
-                f"the observer bank needs a rotor airframe; {airframe!r} has channel actuators",
-                key="observer.enabled",
-            )
-        ocls = observer_class(obs.name)
-        og = parse(ocls.Gains, obs.gains, source=sc.source, prefix="observer.gains")
-        try:
-            ocls(p, og, round(1.0 / (obs.rate_hz * dt)) * dt)
-        except ConfigError:
-            raise
-        except Exception as exc:
-            raise ConfigError(
-                f"observer {obs.name!r} cannot be built for {airframe}: "
-                f"{type(exc).__name__}: {exc}",
-                key="observer",
-            ) from exc
     _COMPONENTS_OK.add(key)
 
 
@@ -382,7 +355,7 @@ class _Planner:
                 wind_dir = value
             else:
                 try:
-                    _set_dotted(data, key, copy.deepcopy(value))
+                    set_dotted(data, key, copy.deepcopy(value))
                 except (IndexError, ValueError, TypeError, KeyError, AttributeError) as exc:
                     raise fail(f"cannot address {key!r} in the base scenario ({exc})", key) from exc
         if wind_speed is not None or wind_dir is not None:
@@ -497,15 +470,10 @@ class _Planner:
     def _check_flyable(self, sc: Scenario, scenario_error, fail, fault_index: int) -> None:
         """What Simulation would reject, checked without building the scene."""
         from uav_mj.faults import FaultLayer
-        from uav_mj.simulation import _divider
 
         try:
             FaultLayer(_airframe_model(sc.sim.airframe), sc.faults)
-            dt = sc.sim.dt_physics
-            _divider(sc.controller.rate_hz, dt, "controller.rate_hz", None)
-            if sc.observer.enabled:
-                _divider(sc.observer.rate_hz, dt, "observer.rate_hz", None)
-            _check_components(sc)
+            _check_components(sc)  # rates, gains, laws: the simulation's own builder
         except ConfigError as exc:
             raise scenario_error(exc) from exc
         if fault_index >= 0:

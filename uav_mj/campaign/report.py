@@ -185,6 +185,9 @@ class _Report:
                     "beta": _median(
                         [abs(r["beta_error"]) for r in flown if _ok(r.get("beta_error"))]
                     ),
+                    # a real fault and no alarm at all; an alarm that names no cause
+                    "missed": sum(int(r.get("missed_detection_count") or 0) for r in flown),
+                    "not_isolated": sum(int(r.get("not_isolated_count") or 0) for r in flown),
                 }
             )
         rows.sort(
@@ -215,7 +218,8 @@ class _Report:
             "peak tilt, °",
         ]
         if has_obs:
-            head += ["detection, s", "isolation", "false alarms / flight", "abs β̂ error"]
+            head += ["detection, s", "isolation", "missed", "not isolated",
+                     "false alarms / flight", "abs β̂ error"]
         self.md += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for i, d in enumerate(rows, 1):
             ci = d["ci"]
@@ -241,6 +245,8 @@ class _Report:
                 cells += [
                     _fmt(d["detection"]),
                     f"{100 * d['isolation']:.0f} %" if _ok(d["isolation"]) else "—",
+                    str(d["missed"]),
+                    str(d["not_isolated"]),
                     _fmt(d["false_alarms"], 2),
                     _fmt(d["beta"]),
                 ]

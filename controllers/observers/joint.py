@@ -1,0 +1,913 @@
+"""Joint diagnoser of all rotors: one augmented Kalman filter over every rotor's effectiveness
+g_i and additive thrust bias f_i at once (registry name ``joint_ekf``).
+
+Method
+------
+An augmented (parameter-estimating) extended Kalman filter in the spirit of the two-stage /
+augmented filters for actuator fault diagnosis of multirotors: Amoozgar, Chamseddine, Zhang,
+"Experimental test of a two-stage Kalman filter for actuator fault detection and diagnosis of an
+unmanned quadrotor helicopter", J. Intell. Robot. Syst. 70, 2013 (all four effectiveness factors
+estimated in one filter, as a random walk); the bias states follow the augmented-state treatment
+of Hajiyev & Caliskan, "Fault Diagnosis and Reconfiguration in Flight Control Systems",
+Springer, 2003 (ch. 5: bias and gain of an actuator as extra states). Unlike the seed 001 bank
+(one single-fault hypothesis per rotor, ``ekf_bank.py``), this filter explains the residual with
+every rotor at once, so simultaneous and common-mode faults are estimated, not rejected.
+
+State ``x = [p, q, r, g_1 … g_nu, f_1 … f_nu, d_x, d_y, d_z]`` (body rates rad/s; effectiveness,
+nominal 1; bias, N; an external force in world axes, N). The applied thrust of rotor i is
+modelled as ``g_i T_i + f_i`` with ``T_i`` the lagged command (the simulator's fault law,
+``uav_mj/faults.py``: ``thrust = g × lag(u) + bias``).
+
+* Motor lag as in the bank (held command): ``T⁺ = u + (T − u)e^{−dt/τ}``, period mean
+  ``T̄ = u + (T − u)(τ/dt)(1 − e^{−dt/τ})``.
+* Rates: ``ω⁺ = A0 ω − dt J⁻¹(ω × Jω) + C_τ (g ⊙ T̄ + f)``, ``A0 = I − dt J⁻¹D_ω``,
+  ``C_τ = dt J⁻¹B_τ``.
+* g, f, d: random walks (variances ``q_gain``, ``q_bias``, ``q_force`` per step).
+* Measurement ``z = [gyro; accelerometer]``,
+  ``h(x) = [ω⁺; B_F (g ⊙ T⁺ + f)/m + a_drag + Rᵀ d/m]`` with R the *measured* attitude: the
+  accelerometer is algebraic in the parameters, so it enters as a measurement of them,
+  H = [[I₃, 0, 0, 0], [0, B_F diag(T⁺)/m, B_F/m, Rᵀ/m]]; update P − K S Kᵀ, symmetrised.
+  ``r_acc`` is inflated by ``q_acc``
+  (unmodelled specific force).
+* Why d: a force that does not turn with the body (wind drag, seed 000's d₁ = 5 m/s² push) is,
+  for a level craft, indistinguishable from a common rotor bias along body z, but it appears on
+  the accelerometer's body x/y axes as soon as the craft tilts; without d the filter put it into
+  the rotors (a 3 % effectiveness rise in the hex's wind; on seed 000's fault set the allocator
+  then "compensated" a world-vertical push with body thrust and the position loop lost 5 cm
+  laterally). ``q_force`` is small (1e-6 N²/step): d takes slow forces, the rotors fast changes.
+
+Observability
+-------------
+Per sample the IMU gives the six components of the wrench (gyro differences: torque;
+accelerometer: force); the hex's 6×6 effectiveness matrix has rank 6, the quad's force/torque rows
+rank 4, so every rotor's *effective thrust* ``g_i T_i + f_i`` is observable at once, at hover.
+The split between g_i and f_i is not: at constant T_i a gain loss and a bias on the same rotor
+give the same thrust. Our handling:
+
+1. The prior favours the gain (``q_gain T² ≫ q_bias``): a sudden change at hover goes into g_i;
+   when the thrust varies (manoeuvres, the controller's reaction), the filter moves what a
+   constant bias explains better into f_i (the correlation of the two is in P).
+2. A rotor cannot produce more thrust than nominal through its *effectiveness*: an estimate
+   ĝ_i > 1 is reported as a positive bias, ``f̂_i + (ĝ_i − 1) T_i`` at the current thrust, with
+   ĝ_i = 1 (the same thrust at this operating point).
+3. A thrust *deficit* at hover is reported as a gain fault once β̂ passes the gain-fault band
+   (the common physical case); a negative bias is named only once excitation has moved it into
+   f̂ (so at pure hover a −0.4 N bias on the quad reads as a gain fault of 0.4/T_i). A deficit
+   of at least the bias threshold that is too small for a gain fault (a loss below 15 % or a
+   negative bias: not separable at constant thrust) is "fault detected, not isolated" on that
+   rotor.
+4. When the window test on the whitened innovation fails (the model explains nothing) while no
+   rotor's estimate leaves its healthy band, "not isolated" is given to the rotor whose effective
+   thrust has moved most (relative to hover).
+
+Classes (``uav_mj.types.CLASS_NAMES``): healthy, gain fault (β̂ = 1 − ĝ ≥ ``beta_gain``), failure
+(β̂ ≥ ``beta_fail``), bias (|f̂| ≥ ``bias_threshold`` with ĝ healthy), not isolated; each with a
+hysteresis band and a ``confirm_time``; a rotor whose modelled thrust is below ``min_excitation``
+× hover thrust keeps its class (g unobservable at zero thrust).
+
+The law is written once: :func:`step` (numba) over the flat arrays of :func:`pack`; the Python
+:meth:`JointEKF.step` and the compiled flight path (``uav_mj/fastpath/``) call the same
+function. The filter reads only ``meas`` (gyro, accelerometer; velocity and attitude estimate
+for the drag model) and the commands it was given; it never sees the fault truth.
+
+Diagnosis output ``diag_out`` (``3 nu + 1``): ``[est_gain (nu), class (nu), isolated,
+est_bias (nu)]`` (``DIAG_BIAS``: the compiled path reads the bias block).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+from numba import njit
+
+from controllers.observers.ekf_bank import R_ACC_FLOOR, R_OMEGA_FLOOR
+from controllers.observers.ekf_filter import drag_specific_force_into
+from uav_mj.control import layout as lay
+from uav_mj.control.layout import NU_MAX
+from uav_mj.errors import ConfigError
+from uav_mj.params import NominalParams
+from uav_mj.types import (
+    BIAS,
+    CLASS_NAMES,
+    FAILURE,
+    GAIN_FAULT,
+    HEALTHY,
+    NOT_ISOLATED,
+    Diagnosis,
+    Measurement,
+)
+
+MIRRORS = "controllers.observers.joint:JointEKF"
+#: diag_out carries est_bias after ``isolated`` (uav_mj/fastpath/ reads it).
+DIAG_BIAS = True
+
+NX_MAX = 6 + 2 * NU_MAX
+EV_REC = 6  # t, rotor, old, new, β̂, f̂
+EVENT_CAPACITY = 256
+
+__all__ = ["JointEKF", "JointGains", "diagnosis", "events_from_state", "pack", "step", "unpack"]
+
+
+@dataclass(frozen=True)
+class JointGains:
+    """Tuning of the joint diagnoser (ours; the table in ``docs/diagnosis.md``).
+
+    Attributes
+    ----------
+    q_omega : float
+        Process noise of the body rates per step, (rad/s)².
+    q_gain, q_bias : float
+        Random-walk variances of each g_i (1/step) and f_i (N²/step).
+    q_acc : float
+        Unmodelled specific force, (m/s²)², added to the accelerometer variance.
+    q_force, p0_force : float
+        Random-walk and initial variance (N²) of the external force in world axes (wind, a
+        push, seed 000's d): it does not turn with the body, the rotors' thrust does, so the
+        attitude separates the two (docstring); 0 for q_force: no such state moves.
+    r_omega, r_acc : tuple of 3 floats or None
+        Gyro and accelerometer variances; None: from the scenario's sensor model in a flight
+        (:meth:`with_sensor_noise`), else σ = 0.005 rad/s, 0.05 m/s².
+    p0_gain, p0_bias : float
+        Initial variances of g and f.
+    p_gain_max, p_bias_max : float
+        Variance caps (a rotor at zero thrust: g unobservable).
+    t_start : float
+        Estimation starts at this time, s.
+    window, delta : float
+        Window test: mean over ``window`` of νᵀS⁻¹ν below δ² (healthy mean 6).
+    beta_gain, beta_fail, hysteresis : float
+        Class thresholds on β̂ = 1 − ĝ and their hysteresis.
+    bias_threshold, bias_rel : float
+        A rotor is in the bias class from |f̂| ≥ max(bias_threshold, bias_rel × its hover
+        thrust) (N); it leaves below 0.7 × that. The relative part keeps the wind drag the
+        filter cannot see (≈ 3 % of the hex's hover thrust in 3.6 m/s) out of the bias class.
+    confirm_time : float
+        A new class must persist this long, s.
+    not_isolated_time : float
+        "Not isolated" must persist this long before it is declared (and the window test fail
+        this long for the residual-based one), s.
+    min_excitation : float
+        Class frozen while the modelled thrust is below this fraction of hover thrust.
+    model_drag : bool
+        Use the model's drag with the measured velocity in the accelerometer prediction.
+    report_bias : bool
+        Put f̂ into ``Diagnosis.est_bias`` (what the allocator compensates in ``estimated``
+        mode); False reports zeros there (the classes still use f̂).
+    report_force : bool
+        Add the estimated external force's body-z component, shared equally, to
+        ``est_bias`` (what the allocator can cancel through the rotors; not a rotor fault:
+        off by default, the classes never use it).
+    """
+
+    q_omega: float = 1e-7
+    q_gain: float = 2e-5
+    q_bias: float = 2e-7
+    q_acc: float = 1e-3
+    q_force: float = 1e-6
+    p0_force: float = 1e-2
+    r_omega: tuple[float, float, float] | None = None
+    r_acc: tuple[float, float, float] | None = None
+    p0_gain: float = 1e-4
+    p0_bias: float = 1e-4
+    p_gain_max: float = 0.25
+    p_bias_max: float = 1.0
+    t_start: float = 0.025
+    window: float = 0.04
+    delta: float = 3.5
+    beta_gain: float = 0.15
+    beta_fail: float = 0.9
+    hysteresis: float = 0.02
+    bias_threshold: float = 0.15
+    bias_rel: float = 0.06
+    confirm_time: float = 0.02
+    not_isolated_time: float = 0.1
+    min_excitation: float = 0.2
+    model_drag: bool = True
+    report_bias: bool = True
+    report_force: bool = False
+
+    def __post_init__(self) -> None:
+        def bad(key: str, why: str, value: object) -> ConfigError:
+            return ConfigError(f"{why}, got {value!r}", key=f"observer.gains.{key}")
+
+        for key in ("q_omega", "q_gain", "q_bias", "q_acc", "q_force", "p0_force", "window",
+                    "confirm_time", "bias_rel", "not_isolated_time", "t_start",
+                    "min_excitation"):
+            if getattr(self, key) < 0:
+                raise bad(key, "must be ≥ 0", getattr(self, key))
+        for key in ("p0_gain", "p0_bias", "p_gain_max", "p_bias_max", "delta",
+                    "bias_threshold"):
+            if not getattr(self, key) > 0:
+                raise bad(key, "must be > 0", getattr(self, key))
+        for key in ("r_omega", "r_acc"):
+            v = getattr(self, key)
+            if v is not None and (len(v) != 3 or min(v) <= 0):
+                raise bad(key, "needs 3 positive variances", v)
+        if not 0 < self.beta_gain < self.beta_fail <= 1.0:
+            raise bad("beta_gain/beta_fail", "need 0 < beta_gain < beta_fail ≤ 1",
+                      (self.beta_gain, self.beta_fail))
+        if not 0 <= self.hysteresis < self.beta_gain / 2:
+            raise bad("hysteresis", "must be ≥ 0 and below beta_gain / 2", self.hysteresis)
+
+    def measurement_variances(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        r_om = self.r_omega if self.r_omega is not None else (2.5e-5,) * 3
+        r_ac = self.r_acc if self.r_acc is not None else (2.5e-3,) * 3
+        return tuple(r_om), tuple(r_ac)
+
+    def with_sensor_noise(self, gyro_std, acc_std, gyro_hold: float = 1.0,
+                          acc_hold: float = 1.0) -> JointGains:
+        """R from the sensor model, as the seed 001 bank does (``EKFBankGains``)."""
+        kw = {}
+        if self.r_omega is None:
+            kw["r_omega"] = tuple(max(float(s) ** 2 * max(gyro_hold, 1.0), R_OMEGA_FLOOR)
+                                  for s in gyro_std)
+        if self.r_acc is None:
+            kw["r_acc"] = tuple(max(float(s) ** 2 * max(acc_hold, 1.0), R_ACC_FLOOR)
+                                for s in acc_std)
+        return replace(self, **kw) if kw else self
+
+    @classmethod
+    def from_dict(cls, d: dict) -> JointGains:
+        names = {f.name for f in fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ConfigError(f"unknown key(s) {sorted(unknown)}; expected some of "
+                              f"{sorted(names)}", key="observer.gains")
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
+# --- P: parameters ------------------------------------------------------------------------------
+P_NU, P_NX, P_DT, P_T_START, P_USE_DRAG, P_MASS = 0, 1, 2, 3, 4, 5
+P_DRAG_LIN = 6
+P_DRAG_QUAD = 9
+P_N_WINDOW = 12
+P_N_DELTA2 = 13
+P_BETA_GAIN = 14
+P_BETA_FAIL = 15
+P_HYST = 16
+P_BIAS_THR = 17
+P_CONFIRM = 18
+P_NI_TIME = 19
+P_EV_CAP = 20
+P_S_BUF = 21
+P_S_LEN = 22
+P_PGMAX = 23
+P_PFMAX = 24
+P_BIAS_REL = 25
+P_REPORT_BIAS = 26
+P_REPORT_FORCE = 27
+P_DECAY = 32
+P_MEANF = P_DECAY + NU_MAX
+P_THRUST_MIN = P_MEANF + NU_MAX
+P_HOVER = P_THRUST_MIN + NU_MAX
+P_CTAU = P_HOVER + NU_MAX  # dt J⁻¹ B_τ (3, NU_MAX)
+P_BFM = P_CTAU + 3 * NU_MAX  # B_F / m (3, NU_MAX)
+P_J = P_BFM + 3 * NU_MAX
+P_JINV = P_J + 9
+P_A0 = P_JINV + 9
+P_Q = P_A0 + 9  # diagonal (NX_MAX)
+P_R = P_Q + NX_MAX  # diagonal (6)
+P_X0VAR = P_R + 6  # initial variances (NX_MAX)
+P_N = P_X0VAR + NX_MAX
+
+# --- S: state --------------------------------------------------------------------------------
+S_STARTED, S_LAG_INIT, S_K, S_ISOLATED, S_EV_N, S_EV_LOST, S_BAD_SINCE, S_WSUM = range(8)
+S_LAG_T = 8
+S_X = S_LAG_T + NU_MAX
+S_COV = S_X + NX_MAX
+S_CLASS = S_COV + NX_MAX * NX_MAX
+S_PENDING = S_CLASS + NU_MAX
+S_SINCE = S_PENDING + NU_MAX
+S_EXCITED = S_SINCE + NU_MAX
+S_GREP = S_EXCITED + NU_MAX  # reported ĝ
+S_FREP = S_GREP + NU_MAX  # reported f̂
+S_NIS = S_FREP + NU_MAX
+# scratch
+W_TM = S_NIS + 1
+W_TN = W_TM + NU_MAX
+W_AD = W_TN + NU_MAX
+W_F = W_AD + 3  # (NX_MAX, NX_MAX) Jacobian
+W_T1 = W_F + NX_MAX * NX_MAX  # (NX_MAX, NX_MAX)
+W_H = W_T1 + NX_MAX * NX_MAX  # (6, NX_MAX)
+W_PH = W_H + 6 * NX_MAX  # P Hᵀ (NX_MAX, 6)
+W_SM = W_PH + 6 * NX_MAX  # S (6, 6) then its Cholesky factor
+W_K = W_SM + 36  # gain (NX_MAX, 6)
+W_NU = W_K + 6 * NX_MAX  # innovation (6) and S⁻¹ν (6)
+W_XP = W_NU + 12  # predicted state (NX_MAX)
+W_TMP = W_XP + NX_MAX  # one row of K (6)
+W_FZB = W_TMP + 6  # body-z component of the external force estimate, N
+S_EV = W_FZB + 1
+_jit = njit(cache=True, error_model="numpy", nogil=True)
+
+
+def _lag_factors(tau: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    tau = np.asarray(tau, dtype=float)
+    pos = tau > 0
+    safe = np.where(pos, tau, 1.0)
+    decay = np.where(pos, np.exp(-dt / safe), 0.0)
+    return decay, np.where(pos, safe / dt * (1.0 - decay), 0.0)
+
+
+def pack(obs: JointEKF, event_capacity: int = EVENT_CAPACITY) -> tuple[np.ndarray, np.ndarray]:
+    """``(P, S0)``: the constants of ``obs`` and its state right after ``reset()``."""
+    p, g, dt = obs.params, obs.gains, obs.dt
+    B6 = np.asarray(p.B6, dtype=float)
+    nu = B6.shape[1]
+    if not 1 <= nu <= NU_MAX:
+        raise ValueError(f"joint diagnoser supports 1..{NU_MAX} rotors, got {nu}")
+    nx = 6 + 2 * nu
+    J = np.asarray(p.inertia, dtype=float)
+    Jinv = np.linalg.inv(J)
+    m = float(p.mass)
+    n_window = max(1, round(g.window / dt))
+    P = np.zeros(P_N)
+    P[P_NU], P[P_NX], P[P_DT], P[P_T_START] = nu, nx, dt, g.t_start
+    dl = np.asarray(p.drag_linear, dtype=float)
+    dq = np.asarray(p.drag_quadratic, dtype=float)
+    P[P_USE_DRAG] = 1.0 if g.model_drag and (np.any(dl) or np.any(dq)) else 0.0
+    P[P_MASS] = m
+    P[P_DRAG_LIN:P_DRAG_LIN + 3] = dl
+    P[P_DRAG_QUAD:P_DRAG_QUAD + 3] = dq
+    P[P_N_WINDOW] = n_window
+    P[P_N_DELTA2] = n_window * g.delta**2
+    P[P_BETA_GAIN], P[P_BETA_FAIL], P[P_HYST] = g.beta_gain, g.beta_fail, g.hysteresis
+    P[P_BIAS_THR], P[P_CONFIRM], P[P_NI_TIME] = g.bias_threshold, g.confirm_time, \
+        g.not_isolated_time
+    P[P_EV_CAP] = event_capacity
+    P[P_S_BUF] = S_EV + EV_REC * event_capacity
+    P[P_S_LEN] = P[P_S_BUF] + n_window
+    P[P_PGMAX], P[P_PFMAX] = g.p_gain_max, g.p_bias_max
+    P[P_BIAS_REL] = g.bias_rel
+    P[P_REPORT_BIAS] = 1.0 if g.report_bias else 0.0
+    P[P_REPORT_FORCE] = 1.0 if g.report_force else 0.0
+    decay, meanf = _lag_factors(p.motor_tau, dt)
+    hover = np.asarray(p.hover_ctrl, dtype=float)
+    P[P_DECAY:P_DECAY + nu] = decay
+    P[P_MEANF:P_MEANF + nu] = meanf
+    P[P_THRUST_MIN:P_THRUST_MIN + nu] = g.min_excitation * hover
+    P[P_HOVER:P_HOVER + nu] = np.maximum(hover, 1e-6)
+    ctau = np.zeros((3, NU_MAX))
+    ctau[:, :nu] = dt * Jinv @ B6[3:]
+    bfm = np.zeros((3, NU_MAX))
+    bfm[:, :nu] = B6[:3] / m
+    P[P_CTAU:P_CTAU + 3 * NU_MAX] = ctau.ravel()
+    P[P_BFM:P_BFM + 3 * NU_MAX] = bfm.ravel()
+    P[P_J:P_J + 9] = J.ravel()
+    P[P_JINV:P_JINV + 9] = Jinv.ravel()
+    P[P_A0:P_A0 + 9] = (np.eye(3) - dt * Jinv @ np.diag(np.asarray(p.drag_angular,
+                                                                    dtype=float))).ravel()
+    q = np.zeros(NX_MAX)
+    q[:3] = g.q_omega
+    q[3:3 + nu] = g.q_gain
+    q[3 + nu:3 + 2 * nu] = g.q_bias
+    q[3 + 2 * nu:nx] = g.q_force
+    P[P_Q:P_Q + NX_MAX] = q
+    r_om, r_ac = g.measurement_variances()
+    P[P_R:P_R + 6] = [*r_om, *(v + g.q_acc for v in r_ac)]
+    x0 = np.zeros(NX_MAX)
+    x0[:3] = 1e-4
+    x0[3:3 + nu] = g.p0_gain
+    x0[3 + nu:3 + 2 * nu] = g.p0_bias
+    x0[3 + 2 * nu:nx] = g.p0_force
+    P[P_X0VAR:P_X0VAR + NX_MAX] = x0
+    return P, reset_state(P)
+
+
+def reset_state(P: np.ndarray) -> np.ndarray:
+    nu, nx = int(P[P_NU]), int(P[P_NX])
+    S = np.zeros(int(P[P_S_LEN]))
+    S[S_ISOLATED] = -1.0
+    S[S_BAD_SINCE] = np.inf
+    S[S_X + 3:S_X + 3 + nu] = 1.0
+    cov = S[S_COV:S_COV + NX_MAX * NX_MAX].reshape(NX_MAX, NX_MAX)
+    cov[:nx, :nx] = np.diag(P[P_X0VAR:P_X0VAR + nx])
+    S[S_EXCITED:S_EXCITED + nu] = -np.inf
+    S[S_GREP:S_GREP + nu] = 1.0
+    return S
+
+
+# ------------------------------------------------------------------------------------------------
+# The law
+# ------------------------------------------------------------------------------------------------
+
+
+@_jit
+def step(P, S, t, meas, u, diag_out, tel_out):
+    """One diagnoser step at ``t`` in place on ``S`` (module docstring). ``meas`` float64[19]
+    (layout M_*), ``u`` the commands applied since the last call; writes ``diag_out[:3 nu + 1]``
+    and ``tel_out[:3 nu]`` (raw ĝ, raw f̂, effective-thrust change ΔT/T_hover per rotor)."""
+    nu = int(P[P_NU])
+    T = S[S_LAG_T:S_LAG_T + nu]
+    Tm = S[W_TM:W_TM + nu]
+    Tn = S[W_TN:W_TN + nu]
+    if S[S_LAG_INIT] == 0.0:
+        for j in range(nu):
+            T[j] = u[j]
+        S[S_LAG_INIT] = 1.0
+    for j in range(nu):
+        d = T[j] - u[j]
+        Tm[j] = d * P[P_MEANF + j] + u[j]
+        tn = d * P[P_DECAY + j] + u[j]
+        Tn[j] = tn
+        T[j] = tn
+    if t < P[P_T_START] - 1e-9:
+        _outputs(P, S, nu, diag_out, tel_out)
+        return
+    if S[S_STARTED] == 0.0:
+        for r in range(3):
+            S[S_X + r] = meas[lay.M_OMEGA + r]
+        S[S_STARTED] = 1.0
+        _outputs(P, S, nu, diag_out, tel_out)
+        return
+    ad = S[W_AD:W_AD + 3]
+    if P[P_USE_DRAG] != 0.0:
+        drag_specific_force_into(ad, P[P_DRAG_LIN:P_DRAG_LIN + 3], P[P_DRAG_QUAD:P_DRAG_QUAD + 3],
+                                 P[P_MASS], meas[lay.M_VEL:lay.M_VEL + 3],
+                                 meas[lay.M_QUAT:lay.M_QUAT + 4])
+    else:
+        for c in range(3):
+            ad[c] = 0.0
+    _filter(P, S, nu, meas)
+    _decide(P, S, nu, t)
+    _outputs(P, S, nu, diag_out, tel_out)
+
+
+@_jit
+def _filter(P, S, nu, meas):
+    """EKF predict and update over the full state (structured: F is the identity below its
+    first three rows)."""
+    nx = 6 + 2 * nu
+    od = 3 + 2 * nu  # the external force (world, N)
+    x = S[S_X:S_X + nx]
+    cov = S[S_COV:S_COV + NX_MAX * NX_MAX].reshape((NX_MAX, NX_MAX))
+    F = S[W_F:W_F + NX_MAX * NX_MAX].reshape((NX_MAX, NX_MAX))
+    T1 = S[W_T1:W_T1 + NX_MAX * NX_MAX].reshape((NX_MAX, NX_MAX))
+    H = S[W_H:W_H + 6 * NX_MAX].reshape((6, NX_MAX))
+    PH = S[W_PH:W_PH + 6 * NX_MAX].reshape((NX_MAX, 6))
+    Sm = S[W_SM:W_SM + 36].reshape((6, 6))
+    K = S[W_K:W_K + 6 * NX_MAX].reshape((NX_MAX, 6))
+    nv = S[W_NU:W_NU + 12]
+    xp = S[W_XP:W_XP + NX_MAX]
+    Tm = S[W_TM:W_TM + nu]
+    Tn = S[W_TN:W_TN + nu]
+    ad = S[W_AD:W_AD + 3]
+    J = P[P_J:P_J + 9].reshape((3, 3))
+    Ji = P[P_JINV:P_JINV + 9].reshape((3, 3))
+    A0 = P[P_A0:P_A0 + 9].reshape((3, 3))
+    Ct = P[P_CTAU:P_CTAU + 3 * NU_MAX].reshape((3, NU_MAX))
+    Bf = P[P_BFM:P_BFM + 3 * NU_MAX].reshape((3, NU_MAX))
+    dt = P[P_DT]
+    w0, w1, w2 = x[0], x[1], x[2]
+    # Jω and ω × Jω
+    h0 = J[0, 0] * w0 + J[0, 1] * w1 + J[0, 2] * w2
+    h1 = J[1, 0] * w0 + J[1, 1] * w1 + J[1, 2] * w2
+    h2 = J[2, 0] * w0 + J[2, 1] * w1 + J[2, 2] * w2
+    c0 = w1 * h2 - w2 * h1
+    c1 = w2 * h0 - w0 * h2
+    c2 = w0 * h1 - w1 * h0
+    # --- prediction
+    for r in range(3):
+        acc = A0[r, 0] * w0 + A0[r, 1] * w1 + A0[r, 2] * w2
+        acc -= dt * (Ji[r, 0] * c0 + Ji[r, 1] * c1 + Ji[r, 2] * c2)
+        for j in range(nu):
+            acc += Ct[r, j] * (x[3 + j] * Tm[j] + x[3 + nu + j])
+        xp[r] = acc
+    for i in range(3, nx):
+        xp[i] = x[i]
+    # Jacobian: ∂ω⁺/∂ω = A0 + dt J⁻¹([Jω]× − [ω]× J); parameter columns; identity elsewhere
+    for r in range(nx):
+        for c in range(nx):
+            F[r, c] = 1.0 if r == c else 0.0
+    # M = [Jω]× − [ω]× J
+    M = T1  # borrow the first 3×3 of the scratch
+    sk_h = ((0.0, -h2, h1), (h2, 0.0, -h0), (-h1, h0, 0.0))
+    sk_w = ((0.0, -w2, w1), (w2, 0.0, -w0), (-w1, w0, 0.0))
+    for r in range(3):
+        for c in range(3):
+            s = sk_h[r][c]
+            for k in range(3):
+                s -= sk_w[r][k] * J[k, c]
+            M[r, c] = s
+    for r in range(3):
+        for c in range(3):
+            s = A0[r, c]
+            for k in range(3):
+                s += dt * Ji[r, k] * M[k, c]
+            F[r, c] = s
+        for j in range(nu):
+            F[r, 3 + j] = Ct[r, j] * Tm[j]
+            F[r, 3 + nu + j] = Ct[r, j]
+    # P⁻ = F P Fᵀ + Q. F is the identity below its first three rows (the parameters and d are
+    # random walks), so only those rows and columns change: T1[:3] = F[:3] P, then
+    # P⁻[:3, 3:] = T1[:3, 3:], P⁻[:3, :3] = T1[:3] F[:3]ᵀ; P⁻[3:, 3:] = P[3:, 3:]
+    for r in range(3):
+        for c in range(nx):
+            s = 0.0
+            for k in range(nx):
+                s += F[r, k] * cov[k, c]
+            T1[r, c] = s
+    for r in range(3):
+        for c in range(3, nx):
+            cov[r, c] = T1[r, c]
+            cov[c, r] = T1[r, c]
+        for c in range(r, 3):
+            s = 0.0
+            for k in range(nx):
+                s += T1[r, k] * F[c, k]
+            cov[r, c] = s
+            cov[c, r] = s
+    for i in range(nx):
+        cov[i, i] += P[P_Q + i]
+    # caps (a rotor at zero thrust: its g is unobservable and its variance would grow)
+    for j in range(nu):
+        if cov[3 + j, 3 + j] > P[P_PGMAX]:
+            _scale_row_col(cov, nx, 3 + j, math.sqrt(P[P_PGMAX] / cov[3 + j, 3 + j]))
+        k = 3 + nu + j
+        if cov[k, k] > P[P_PFMAX]:
+            _scale_row_col(cov, nx, k, math.sqrt(P[P_PFMAX] / cov[k, k]))
+    # --- measurement
+    for r in range(6):
+        for c in range(nx):
+            H[r, c] = 0.0
+    # body-to-world rotation of the measured attitude: the force's body components are Rᵀ d
+    qw = meas[lay.M_QUAT]
+    qx = meas[lay.M_QUAT + 1]
+    qy = meas[lay.M_QUAT + 2]
+    qz = meas[lay.M_QUAT + 3]
+    n2 = qw * qw + qx * qx + qy * qy + qz * qz
+    if n2 > 0.0:
+        sc = 1.0 / n2
+    else:
+        qw, sc = 1.0, 1.0
+    Rm = ((1.0 - 2.0 * sc * (qy * qy + qz * qz), 2.0 * sc * (qx * qy - qw * qz),
+           2.0 * sc * (qx * qz + qw * qy)),
+          (2.0 * sc * (qx * qy + qw * qz), 1.0 - 2.0 * sc * (qx * qx + qz * qz),
+           2.0 * sc * (qy * qz - qw * qx)),
+          (2.0 * sc * (qx * qz - qw * qy), 2.0 * sc * (qy * qz + qw * qx),
+           1.0 - 2.0 * sc * (qx * qx + qy * qy)))
+    im = 1.0 / P[P_MASS]
+    for r in range(3):
+        H[r, r] = 1.0
+        nv[r] = meas[lay.M_OMEGA + r] - xp[r]
+        a = ad[r]
+        for c in range(3):
+            a += Rm[c][r] * xp[od + c] * im
+            H[3 + r, od + c] = Rm[c][r] * im
+        for j in range(nu):
+            a += Bf[r, j] * (xp[3 + j] * Tn[j] + xp[3 + nu + j])
+            H[3 + r, 3 + j] = Bf[r, j] * Tn[j]
+            H[3 + r, 3 + nu + j] = Bf[r, j]
+        nv[3 + r] = meas[lay.M_ACC + r] - a
+    # PH = P Hᵀ, S = H P Hᵀ + R
+    for r in range(nx):
+        for c in range(6):
+            s = 0.0
+            for k in range(nx):
+                s += cov[r, k] * H[c, k]
+            PH[r, c] = s
+    for r in range(6):
+        for c in range(6):
+            s = 0.0
+            for k in range(nx):
+                s += H[r, k] * PH[k, c]
+            Sm[r, c] = s
+        Sm[r, r] += P[P_R + r]
+    # Cholesky S = L Lᵀ in place (lower)
+    for c in range(6):
+        s = Sm[c, c]
+        for k in range(c):
+            s -= Sm[c, k] * Sm[c, k]
+        d = math.sqrt(s) if s > 1e-300 else 1e-150
+        Sm[c, c] = d
+        for r in range(c + 1, 6):
+            s = Sm[r, c]
+            for k in range(c):
+                s -= Sm[r, k] * Sm[c, k]
+            Sm[r, c] = s / d
+    for c in range(6):
+        for r in range(c):
+            Sm[r, c] = 0.0
+    # S⁻¹ν by two triangular solves; NIS = νᵀ S⁻¹ ν
+    y = nv[6:12]
+    for r in range(6):
+        s = nv[r]
+        for k in range(r):
+            s -= Sm[r, k] * y[k]
+        y[r] = s / Sm[r, r]
+    nis = 0.0
+    for r in range(6):
+        nis += y[r] * y[r]
+    for r in range(5, -1, -1):
+        s = y[r]
+        for k in range(r + 1, 6):
+            s -= Sm[k, r] * y[k]
+        y[r] = s / Sm[r, r]
+    S[S_NIS] = nis
+    # K = PH S⁻¹ (row by row: solve S k = PH[r])
+    tmp0 = S[W_TMP:W_TMP + 6]
+    for r in range(nx):
+        for c in range(6):
+            s = PH[r, c]
+            for k in range(c):
+                s -= Sm[c, k] * tmp0[k]
+            tmp0[c] = s / Sm[c, c]
+        for c in range(5, -1, -1):
+            s = tmp0[c]
+            for k in range(c + 1, 6):
+                s -= Sm[k, c] * tmp0[k]
+            tmp0[c] = s / Sm[c, c]
+        for c in range(6):
+            K[r, c] = tmp0[c]
+    # state update
+    for r in range(nx):
+        s = xp[r]
+        for c in range(6):
+            s += K[r, c] * nv[c]
+        x[r] = s
+    S[W_FZB] = Rm[0][2] * x[od] + Rm[1][2] * x[od + 1] + Rm[2][2] * x[od + 2]
+    # P⁺ = P⁻ − K (P⁻Hᵀ)ᵀ = P⁻ − K S Kᵀ, upper triangle mirrored (symmetric by construction;
+    # the Joseph form cost 4× more at 21 states, and the added Q keeps P⁻ well inside PSD)
+    for r in range(nx):
+        for c in range(r, nx):
+            s = cov[r, c]
+            for k in range(6):
+                s -= K[r, k] * PH[c, k]
+            cov[r, c] = s
+            cov[c, r] = s
+
+
+@_jit
+def _scale_row_col(cov, nx, i, f):
+    for k in range(nx):
+        cov[i, k] *= f
+        cov[k, i] *= f
+
+
+@_jit
+def _decide(P, S, nu, t):
+    """Window test, reported estimates, classes with hysteresis and confirmation, events."""
+    N = int(P[P_N_WINDOW])
+    buf0 = int(P[P_S_BUF])
+    k = int(S[S_K])
+    slot = k % N
+    S[S_WSUM] += S[S_NIS] - (S[buf0 + slot] if k >= N else 0.0)
+    S[buf0 + slot] = S[S_NIS]
+    S[S_K] = k + 1
+    if k + 1 >= N and (k + 1) % N == 0:  # exact re-sum once per window (no drift)
+        s = 0.0
+        for i in range(N):
+            s += S[buf0 + i]
+        S[S_WSUM] = s
+    bad = k + 1 >= N and S[S_WSUM] > P[P_N_DELTA2]
+    if bad:
+        if S[S_BAD_SINCE] == np.inf:
+            S[S_BAD_SINCE] = t
+    else:
+        S[S_BAD_SINCE] = np.inf
+    bg, bf, h, fthr = P[P_BETA_GAIN], P[P_BETA_FAIL], P[P_HYST], P[P_BIAS_THR]
+    Tn = S[W_TN:W_TN + nu]
+    any_fault = False
+    best, best_v = -1, 0.0
+    for i in range(nu):
+        g = S[S_X + 3 + i]
+        f = S[S_X + 3 + nu + i]
+        # an effectiveness above nominal is a positive bias at this thrust (docstring, 2.)
+        if g > 1.0:
+            f = f + (g - 1.0) * Tn[i]
+            g = 1.0
+        S[S_GREP + i] = g
+        S[S_FREP + i] = f
+        dev = abs((g - 1.0) * Tn[i] + f) / P[P_HOVER + i]
+        if dev > best_v:
+            best, best_v = i, dev
+        # observability gate: the class of a rotor at (near) zero thrust is frozen
+        if Tn[i] < P[P_THRUST_MIN + i]:
+            S[S_EXCITED + i] = np.inf
+            continue
+        if S[S_EXCITED + i] == np.inf:
+            S[S_EXCITED + i] = t
+        if t - S[S_EXCITED + i] < P[P_N_WINDOW] * P[P_DT]:
+            continue
+        beta = 1.0 - g
+        cur = int(S[S_CLASS + i])
+        # hysteresis: leaving the current class needs the threshold passed by h
+        up_g = bg + (h if cur < GAIN_FAULT or cur >= BIAS else -h)
+        up_f = bf + (h if cur != FAILURE else -h)
+        fth = max(fthr, P[P_BIAS_REL] * P[P_HOVER + i])
+        if cur >= BIAS:  # bias or not isolated: leaving needs the lower threshold
+            fth *= 0.7
+        # the effective-thrust change at this thrust, N (g and f together)
+        dthrust = (g - 1.0) * Tn[i] + f
+        if beta >= up_f:
+            tgt = FAILURE
+        elif beta >= up_g:
+            tgt = GAIN_FAULT
+        elif abs(f) >= fth:
+            tgt = BIAS
+        elif -dthrust >= fth:
+            # a deficit below the gain-fault band that f̂ does not (yet) explain: a small loss
+            # or a negative bias, not separable at constant thrust (docstring, 3.)
+            tgt = NOT_ISOLATED
+        elif cur == NOT_ISOLATED and bad:
+            tgt = cur  # declared from the residual (below): held while it stays significant
+        else:
+            tgt = HEALTHY
+        if tgt != HEALTHY:
+            any_fault = True
+        _propose(P, S, i, t, cur, tgt)
+    # not isolated: the residual is significant for long, but no rotor's estimate explains it
+    if (not any_fault) and S[S_BAD_SINCE] != np.inf and t - S[S_BAD_SINCE] >= P[P_NI_TIME] \
+            and best >= 0:
+        for i in range(nu):
+            cur = int(S[S_CLASS + i])
+            if i == best and cur == HEALTHY:
+                _propose(P, S, i, t, cur, NOT_ISOLATED)
+    # isolated: the faulty rotor with the largest effective-thrust change
+    iso, iso_v = -1, -1.0
+    for i in range(nu):
+        c = int(S[S_CLASS + i])
+        if c != HEALTHY:
+            v = abs((S[S_GREP + i] - 1.0) * Tn[i] + S[S_FREP + i]) + (10.0 if c == FAILURE else 0)
+            if v > iso_v:
+                iso, iso_v = i, v
+    S[S_ISOLATED] = iso
+
+
+@_jit
+def _propose(P, S, i, t, cur, tgt):
+    """Commit class ``tgt`` for rotor ``i`` once it has persisted ``confirm_time``."""
+    if tgt == cur:
+        S[S_PENDING + i] = cur
+        return
+    if S[S_PENDING + i] != tgt:
+        S[S_PENDING + i] = tgt
+        S[S_SINCE + i] = t
+    # "not isolated" must persist longer: right after a large step the joint estimate spreads
+    # the deficit over a neighbour for a few tens of ms while it converges
+    confirm = P[P_NI_TIME] if tgt == NOT_ISOLATED else P[P_CONFIRM]
+    if t - S[S_SINCE + i] >= confirm - 1e-12:
+        S[S_CLASS + i] = tgt
+        n = int(S[S_EV_N])
+        if n < int(P[P_EV_CAP]):
+            o = S_EV + EV_REC * n
+            S[o] = t
+            S[o + 1] = i
+            S[o + 2] = cur
+            S[o + 3] = tgt
+            S[o + 4] = 1.0 - S[S_GREP + i]
+            S[o + 5] = S[S_FREP + i]
+            S[S_EV_N] = n + 1
+        else:
+            S[S_EV_LOST] += 1.0
+
+
+@_jit
+def _outputs(P, S, nu, diag_out, tel_out):
+    for i in range(nu):
+        diag_out[i] = S[S_GREP + i] if S[S_GREP + i] > 0.0 else 0.0
+        diag_out[nu + i] = S[S_CLASS + i]
+        b = S[S_FREP + i] if P[P_REPORT_BIAS] != 0.0 else 0.0
+        if P[P_REPORT_FORCE] != 0.0:
+            b += S[W_FZB] / nu
+        diag_out[2 * nu + 1 + i] = b
+        tel_out[i] = S[S_X + 3 + i]
+        tel_out[nu + i] = S[S_X + 3 + nu + i]
+        tel_out[2 * nu + i] = ((S[S_GREP + i] - 1.0) * S[W_TN + i] + S[S_FREP + i]) \
+            / P[P_HOVER + i]
+    diag_out[2 * nu] = S[S_ISOLATED]
+
+
+# ------------------------------------------------------------------------------------------------
+# Python side
+# ------------------------------------------------------------------------------------------------
+
+
+def _event(S: np.ndarray, n: int) -> tuple[float, str]:
+    o = S_EV + EV_REC * n
+    t, i, new = float(S[o]), int(S[o + 1]), int(S[o + 3])
+    beta, f = float(S[o + 4]), float(S[o + 5])
+    name = CLASS_NAMES[new]
+    if new == BIAS:
+        return t, f"rotor{i + 1}: {name}, f̂={f:+.2f} N"
+    if new == NOT_ISOLATED:
+        return t, f"rotor{i + 1}: {name}"
+    return t, f"rotor{i + 1}: {name}, β̂={beta:.2f}"
+
+
+def events_from_state(P: np.ndarray, S: np.ndarray, obs: object | None = None
+                      ) -> list[tuple[float, str]]:
+    """The ``(t, text)`` class changes recorded in ``S``."""
+    lost = int(S[S_EV_LOST])
+    if lost:
+        warnings.warn(f"joint diagnoser: {lost} class change(s) not recorded (buffer full)",
+                      stacklevel=2)
+    return [_event(S, n) for n in range(int(S[S_EV_N]))]
+
+
+def diagnosis(P: np.ndarray, diag_out: np.ndarray) -> Diagnosis:
+    nu = int(P[P_NU])
+    return Diagnosis(est_gain=diag_out[:nu].copy(), fault_class=diag_out[nu:2 * nu].astype(int),
+                     isolated=int(diag_out[2 * nu]),
+                     est_bias=diag_out[2 * nu + 1:3 * nu + 1].copy())
+
+
+def unpack(obs: JointEKF, P: np.ndarray, S: np.ndarray) -> None:
+    """Write a compiled flight's state ``S`` into ``obs`` (it then continues that flight)."""
+    if len(S) != len(obs.kernel_S) or not np.array_equal(P, obs.kernel_P):
+        raise ValueError("P/S are not this diagnoser's pack()")
+    events = events_from_state(P, S, obs)
+    obs.kernel_S[:] = S
+    obs.kernel_S[S_EV_N] = 0.0
+    obs.kernel_S[S_EV_LOST] = 0.0
+    obs.events[:] = events
+    _outputs(obs.kernel_P, obs.kernel_S, obs.nu, obs._diag, obs._tel)
+
+
+class JointEKF:
+    """Joint diagnoser of all rotors (module docstring). ``step`` is the module's :func:`step`.
+
+    Parameters
+    ----------
+    params : NominalParams
+        Frozen nominal parameters (mass, inertia, B6, motor lag, drag, hover thrust).
+    gains : JointGains
+        Tuning.
+    dt : float
+        Period, s.
+    """
+
+    name = "joint_ekf"
+    Gains = JointGains
+    kernel = __name__
+
+    def __init__(self, params: NominalParams, gains: JointGains | None = None,
+                 dt: float = 0.002):
+        if dt <= 0:
+            raise ConfigError(f"observer period dt must be > 0, got {dt!r}", key="observer.dt")
+        self.params = params
+        self.gains = gains if gains is not None else JointGains()
+        self.dt = float(dt)
+        self.nu = int(np.asarray(params.B6).shape[1])
+        self.kernel_P, self._S0 = pack(self)
+        self.kernel_S = self._S0.copy()
+        nu = self.nu
+        self._meas = np.zeros(lay.MEAS_N)
+        self._u = np.zeros(nu)
+        self._diag = np.zeros(3 * nu + 1)
+        self._tel = np.zeros(3 * nu)
+        self.telemetry_names = tuple(f"{w}_{k + 1}" for w in ("ghat", "fhat", "dthrust_rel")
+                                     for k in range(nu))
+        self.reset()
+
+    def reset(self) -> None:
+        self.kernel_S[:] = self._S0
+        self.events: list[tuple[float, str]] = []
+        _outputs(self.kernel_P, self.kernel_S, self.nu, self._diag, self._tel)
+
+    def step(self, t: float, meas: Measurement, thrust_cmd: np.ndarray) -> Diagnosis:
+        """One step with the sensors and the commands applied since the last call (N)."""
+        m = self._meas
+        for name, sl in lay.MEAS_SLICES.items():
+            m[sl] = getattr(meas, name)
+        return self.step_arrays(float(t), m, thrust_cmd)
+
+    def step_arrays(self, t: float, meas: np.ndarray, thrust_cmd: np.ndarray) -> Diagnosis:
+        """:meth:`step` on a measurement already in the layout of ``uav_mj.control.layout``
+        (the only inputs the law gets: sensor values and commands)."""
+        self._u[:] = thrust_cmd
+        S = self.kernel_S
+        step(self.kernel_P, S, float(t), np.asarray(meas, dtype=float), self._u, self._diag,
+             self._tel)
+        if S[S_EV_N] != 0.0:
+            self.events.extend(_event(S, n) for n in range(int(S[S_EV_N])))
+            S[S_EV_N] = 0.0
+        return diagnosis(self.kernel_P, self._diag)
+
+    @property
+    def telemetry(self) -> np.ndarray:
+        return self._tel.copy()
+
+    @property
+    def x(self) -> np.ndarray:
+        """Filter state [p, q, r, g (nu), f (nu), d_w (3)]."""
+        return self.kernel_S[S_X:S_X + 6 + 2 * self.nu].copy()
+
+    @property
+    def cov(self) -> np.ndarray:
+        nx = 6 + 2 * self.nu
+        return self.kernel_S[S_COV:S_COV + NX_MAX * NX_MAX].reshape(NX_MAX, NX_MAX)[:nx, :nx]
+
+    @property
+    def est_gain(self) -> np.ndarray:
+        return self._diag[:self.nu].copy()
+
+    @property
+    def est_bias(self) -> np.ndarray:
+        return self._diag[2 * self.nu + 1:3 * self.nu + 1].copy()
+
+    @property
+    def fault_class(self) -> np.ndarray:
+        return self._diag[self.nu:2 * self.nu].astype(int)

@@ -1,0 +1,164 @@
+"""The joint diagnoser's numbers (docs/diagnosis.md): campaign tables and healthy 20 s flights.
+
+``python scripts/joint_diagnosis.py --hex DIR --quad DIR [--out FILE] [--healthy]``
+
+``--hex`` / ``--quad``: folders written by ``uav-mj campaign campaigns/hex_fault_pairs.toml``
+and ``campaigns/quad_faults.toml`` (a reduced run: ``--max-flights N``). From their
+``results.parquet`` this prints (and writes as markdown to ``--out``):
+
+* hex, two losses per flight, per severity: flights, both faults isolated correctly, latest
+  detection time (median / max), largest |β̂ − β| (median / max), missed detections, not
+  isolated, final position error; the healthy flights (severity 0): false alarms per flight-hour;
+* quad, per fault case: the same columns, and for the biases whether they were flagged (any
+  class other than healthy on the rotor: bias, or not isolated naming it) within 1 s.
+
+``--healthy`` also flies two 20 s healthy noisy flights (the tilted hex in s001's gusty wind,
+the quad hovering) with the joint diagnoser and counts their alarms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import numpy as np
+import pyarrow.parquet as pq
+
+REPO = Path(__file__).resolve().parent.parent
+JOINT = ('observer.name="joint_ekf"', "observer.enabled=true", "observer.rate_hz=1000.0",
+         "observer.gains={}")
+
+
+def rows(folder: Path) -> list[dict[str, Any]]:
+    return pq.read_table(folder / "results.parquet").to_pylist()
+
+
+def _num(xs: list[Any]) -> np.ndarray:
+    return np.array([float(x) if x is not None else math.nan for x in xs], dtype=float)
+
+
+def _med_max(xs: list[Any], nd: int = 3) -> str:
+    a = _num(xs)
+    if not len(a):
+        return "—"
+    if np.isnan(a).any():
+        return f"{np.nanmedian(a):.{nd}f} / missed" if np.isfinite(a).any() else "missed"
+    return f"{np.median(a):.{nd}f} / {a.max():.{nd}f}"
+
+
+def summary(rs: list[dict[str, Any]], key: str) -> list[dict[str, Any]]:
+    """One line per value of ``key`` (a severity or a fault case)."""
+    groups: dict[Any, list[dict[str, Any]]] = {}
+    for r in rs:
+        if r.get("status") in ("ok", "crashed"):
+            groups.setdefault(r[key] if isinstance(key, str) else key(r), []).append(r)
+    out = []
+    for k in sorted(groups, key=lambda x: (str(type(x)), x)):
+        g = groups[k]
+        n = len(g)
+        hours = sum(float(r["duration_s"]) for r in g) / 3600.0
+        fa = sum(int(r.get("false_alarm_count") or 0) for r in g)
+        out.append({
+            "key": k, "n": n,
+            "all_isolated": sum(bool(r.get("faults_all_isolated")) for r in g),
+            "detection": _med_max([r.get("detection_time_max_s") for r in g]),
+            "beta": _med_max([r.get("beta_error_max") for r in g]),
+            "missed": sum(int(r.get("missed_detection_count") or 0) for r in g),
+            "not_isolated": sum(int(r.get("not_isolated_count") or 0) for r in g),
+            "false_alarms": fa,
+            "fa_per_hour": fa / hours if hours > 0 else math.nan,
+            "final_err": _med_max([r.get("final_pos_err_m") for r in g]),
+            "crashed": sum(r.get("status") == "crashed" for r in g),
+            "flagged_1s": sum(_num([r.get("detection_time_s")])[0] <= 1.0 for r in g),
+        })
+    return out
+
+
+def table(lines: list[dict[str, Any]], label: str, bias: bool = False) -> list[str]:
+    head = [label, "flights", "all faults isolated", "latest detection, s (median / max)",
+            "max |β̂ − β| (median / max)", "missed", "not isolated", "false alarms",
+            "false alarms / flight-hour", "final pos. error, m (median / max)", "crashed"]
+    if bias:
+        head.insert(3, "flagged ≤ 1 s")
+    md = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for d in lines:
+        cells = [str(d["key"]), str(d["n"]), f"{d['all_isolated']}/{d['n']}", d["detection"],
+                 d["beta"], str(d["missed"]), str(d["not_isolated"]), str(d["false_alarms"]),
+                 f"{d['fa_per_hour']:.1f}", d["final_err"], str(d["crashed"])]
+        if bias:
+            cells.insert(3, f"{d['flagged_1s']}/{d['n']}")
+        md.append("| " + " | ".join(cells) + " |")
+    return md
+
+
+def healthy_flights() -> list[str]:
+    from uav_mj.metrics import compute_metrics
+    from uav_mj.scenario import load_scenario
+    from uav_mj.simulation import Simulation
+
+    md = ["| 20 s healthy flight | alarms (events) | false alarms | max abs(1 − ĝ) at the end "
+          "| real-time factor |", "|---|---|---|---|---|"]
+    for path, over, label in (
+        ("scenarios/s001_flight.toml", ("faults=[]",), "tilted hex, bsmc, 3.2–4.0 m/s gusty wind"),
+        ("scenarios/quad_hover.toml", (), "Pixhawk quad, PID, hover"),
+    ):
+        sc = load_scenario(REPO / path, [*JOINT, "sim.backend=compiled", *over], duration=20.0)
+        res = Simulation(sc).run()
+        m = compute_metrics(res)
+        dev = float(np.abs(1.0 - res.trace["est_gain"][-1]).max())
+        md.append(f"| {label} | {len(res.events)} | {m['false_alarm_count']} | {dev:.3f} "
+                  f"| {m['real_time_factor']:.0f} |")
+    return md
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--hex", type=Path, nargs="*", default=None,
+                    help="hex_fault_pairs campaign folder(s), pooled")
+    ap.add_argument("--quad", type=Path, default=None, help="quad_faults campaign folder")
+    ap.add_argument("--healthy", action="store_true", help="also fly the 20 s healthy flights")
+    ap.add_argument("--out", type=Path, default=None, help="write the tables here (markdown)")
+    a = ap.parse_args(argv)
+    md: list[str] = []
+    if a.hex:
+        rs = [r for d in a.hex for r in rows(d)]
+        winds = sorted({r["wind_speed_mps"] for r in rs})
+        md += [f"### Hex, two rotors lose the same share ({len(rs)} flights, mean wind "
+               f"{', '.join(f'{w:g}' for w in winds)} m/s)", ""]
+        md += table(summary(rs, "faults.0.profile.value"), "severity (0: healthy)")
+        gap = summary([r for r in rs if (r["faults.0.profile.value"] or 0) >= 0.2],
+                      lambda r: round(1000 * (r["faults.1.profile.t0"] - 3.0)))
+        md += ["", "Severity ≥ 0.2, per onset gap:", "",
+               *table(gap, "second loss after the first, ms")]
+        md += [""]
+    if a.quad:
+        rs = rows(a.quad)
+        md += [f"### Quad, single / double losses and ±bias ({len(rs)} flights)", ""]
+
+        def case(r: dict[str, Any]) -> str:
+            v0, v1 = r["faults.0.profile.value"], r["faults.1.profile.value"]
+            if r["faults.0.type"] == "bias":
+                return f"bias {v0:+.1f} N"
+            return f"loss {v0:.1f} + {v1:.1f}" if v1 else f"loss {v0:.1f}"
+
+        md += [*table(summary(rs, case), "case", bias=True), ""]
+    if a.healthy:
+        md += [*healthy_flights(), ""]
+    text = "\n".join(md)
+    print(text)
+    if a.out:
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        a.out.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

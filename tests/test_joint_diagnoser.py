@@ -1,0 +1,139 @@
+"""The joint diagnoser of all rotors (controllers/observers/joint.py) in short MuJoCo flights.
+
+Each flight is a shipped hover scenario with realistic sensor noise (gyro 0.003 rad/s,
+accelerometer 0.03 m/s²) and the diagnoser at 1 kHz; the compiled callback unless a test says
+otherwise (both callbacks run the same law, checked bit for bit below).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controllers.observers.joint import JointEKF, JointGains
+from uav_mj.errors import ConfigError
+from uav_mj.metrics import compute_metrics
+from uav_mj.scenario import load_scenario
+from uav_mj.simulation import Simulation
+from uav_mj.types import BIAS, CLASS_NAMES, GAIN_FAULT, HEALTHY, NOT_ISOLATED
+
+pytestmark = pytest.mark.integration
+
+JOINT = ("observer.enabled=true", 'observer.name="joint_ekf"', "observer.rate_hz=1000.0",
+         "observer.gains={}")
+
+
+def fly(repo, scenario: str, duration: float, *over: str, backend: str = "compiled"):
+    sc = load_scenario(repo / "scenarios" / scenario, [*JOINT, f"sim.backend={backend}", *over],
+                       duration=duration)
+    sim = Simulation(sc)
+    res = sim.run()
+    return sim, res, compute_metrics(res)
+
+
+def first_flag(res, j: int, t0: float, classes: tuple[int, ...]) -> float:
+    """First time at or after t0 at which actuator j is in one of ``classes`` (nan: never)."""
+    t, fc = res.trace["t"], res.trace["fault_class"]
+    hit = np.flatnonzero((t >= t0) & np.isin(fc[:, j], classes))
+    return float(t[hit[0]] - t0) if len(hit) else math.nan
+
+
+def test_class_names_declared_once():
+    # the joint diagnoser's classes are the shared declaration (the bank uses the first three)
+    assert CLASS_NAMES[HEALTHY] == "healthy" and CLASS_NAMES[GAIN_FAULT] == "gain fault"
+    assert CLASS_NAMES[BIAS] == "bias" and CLASS_NAMES[NOT_ISOLATED] == "not isolated"
+
+
+def test_hex_two_losses_50ms_apart_both_isolated(repo):
+    faults = ('faults=[{actuator="rotor2", type="loss", profile={kind="step", t0=1.0, '
+              'value=0.25}}, {actuator="rotor4", type="loss", profile={kind="step", t0=1.05, '
+              'value=0.25}}]')
+    _, res, m = fly(repo, "hex_hover.toml", 1.6, faults)
+    fc = res.trace["fault_class"]
+    assert list(fc[-1]) == [0, GAIN_FAULT, 0, GAIN_FAULT, 0, 0]
+    assert m["false_alarm_count"] == 0 and m["missed_detection_count"] == 0
+    for f, j, t0 in zip(m["faults"], (1, 3), (1.0, 1.05), strict=True):
+        assert f["isolation_correct"], f
+        assert f["detection_time_s"] <= 0.15
+        assert first_flag(res, j, t0, (GAIN_FAULT,)) <= 0.15
+        # β̂ at the end of the flight within 0.05 of the truth
+        assert abs((1.0 - res.trace["est_gain"][-1, j]) - 0.25) < 0.05
+
+
+def test_quad_bias_ramp_flagged_within_1s(repo):
+    # +0.4 N ramped onto rotor 1 over 0.3 s at hover: more thrust than the command can give
+    # through the effectiveness, so the diagnoser names it a bias (module docstring, 2.)
+    faults = ('faults=[{actuator="rotor1", type="bias", profile={kind="ramp", t0=1.0, '
+              'duration=0.3, value=0.4}}]')
+    sim, res, m = fly(repo, "quad_hover.toml", 2.2, faults)
+    dt_flag = first_flag(res, 0, 1.0, (BIAS, NOT_ISOLATED))
+    assert dt_flag <= 1.0
+    assert res.trace["fault_class"][-1, 0] == BIAS
+    assert (res.trace["fault_class"][-1, 1:] == HEALTHY).all()
+    assert m["false_alarm_count"] == 0
+    assert sim.diagnosis.est_bias is not None
+    assert 0.3 < sim.diagnosis.est_bias[0] < 0.5  # f̂ ≈ 0.4 N at the end of the ramp
+    assert any("rotor1: bias" in text for _, text in res.events)
+
+
+def test_healthy_noisy_windy_hex_no_alarm(repo):
+    # s001's 3.2–4.0 m/s gusty wind and Pixhawk-class noise, no fault, 6 s
+    _, res, m = fly(repo, "s001_flight.toml", 6.0, "faults=[]")
+    assert not m["crashed"]
+    assert m["false_alarm_count"] == 0 and res.events == []
+    assert (res.trace["fault_class"] == HEALTHY).all()
+    # the unseen wind drag goes into the external-force state, not into the rotors
+    assert np.abs(res.trace["est_gain"][-1] - 1.0).max() < 0.1
+
+
+def test_both_callbacks_same_bits(repo):
+    faults = ('faults=[{actuator="rotor5", type="loss", profile={kind="step", t0=0.5, '
+              'value=0.4}}]')
+    out = {}
+    for backend in ("python", "compiled"):
+        sim, res, _ = fly(repo, "hex_hover.toml", 0.8, faults, backend=backend)
+        out[backend] = (res.trace, res.events, sim.observer.kernel_S.copy(), sim.diagnosis)
+    (tp, ep, sp, dp), (tc, ec, scs, dc) = out["python"], out["compiled"]
+    for k in ("est_gain", "fault_class", "obs_telemetry", "thrust_cmd"):
+        np.testing.assert_array_equal(tp[k], tc[k], err_msg=k)
+    assert ep == ec and ep  # the fault was diagnosed, identically
+    np.testing.assert_array_equal(sp, scs)
+    np.testing.assert_array_equal(dp.est_bias, dc.est_bias)
+
+
+def test_diagnosis_is_a_function_of_the_measurements_only(repo):
+    # replay the flight's recorded sensor samples and commands into a fresh diagnoser that
+    # never saw the simulation: the same diagnosis, step by step (the law reads nothing else)
+    faults = ('faults=[{actuator="rotor3", type="loss", profile={kind="step", t0=0.4, '
+              'value=0.3}}]')
+    sim, res, _ = fly(repo, "quad_hover.toml", 0.7, faults)
+    tr = res.trace
+    from uav_mj.control import layout as lay
+
+    meas = np.zeros((len(tr["t"]), lay.MEAS_N))
+    for name, sl in lay.MEAS_SLICES.items():
+        meas[:, sl] = tr[f"meas_{name}"]
+    obs = JointEKF(sim.params, sim.observer.gains, sim.observer.dt)
+    # the first bank step sees the command the flight starts from (data.ctrl after reset)
+    sim.reset()
+    u_prev = sim.data.ctrl.copy()
+    # the last sample is the state at t = duration, recorded without a bank step
+    n = len(tr["t"]) - 1
+    est = np.empty_like(tr["est_gain"][:n])
+    cls = np.empty_like(tr["fault_class"][:n])
+    for j, t in enumerate(tr["t"][:n]):
+        d = obs.step_arrays(float(t), meas[j], u_prev)
+        est[j], cls[j] = d.est_gain, d.fault_class
+        u_prev = tr["thrust_cmd"][j]
+    np.testing.assert_array_equal(est, tr["est_gain"][:n])
+    np.testing.assert_array_equal(cls, tr["fault_class"][:n])
+    assert cls[-1, 2] == GAIN_FAULT
+
+
+def test_bad_gain_is_a_config_error():
+    with pytest.raises(ConfigError, match=r"observer\.gains\.q_gain"):
+        JointGains(q_gain=-1.0)
+    with pytest.raises(ConfigError, match="unknown key"):
+        JointGains.from_dict({"S": 1.04})

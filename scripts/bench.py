@@ -337,44 +337,57 @@ def main(argv: list[str] | None = None) -> int:
     if "recording" in sections:
         import tempfile
 
-        from uav_mj.rerun_log import write_rrd
-        from uav_mj.trace import save_trace
+        from uav_mj.runner import fly_run
 
-        # wall time is what a user waits; on a shared machine it swings with the load, so the
-        # CPU time of the process (the flight's whole run() call, the recording's Rerun
-        # threads included) is printed beside it
-        print("\n| 20 s flight | backend | flight wall s | trace.npz s | flight.rrd s "
-              "| rrd / flight | rrd / flight, CPU time |")
-        print("|---|---|---:|---:|---:|---:|---:|")
+        # what a user feels: the wall time of `uav-mj fly` (a whole run folder: the flight,
+        # trace.npz, metrics, scenario) with the recording against without it, in one process,
+        # alternating so that both see the same load, best of N. Beside it the extra CPU time
+        # of the process (Rerun's threads included): on a shared machine the wall time swings
+        # with the load, the CPU time much less.
+        n_rec = 3 if a.quick else 7
+        print(f"\n| 20 s compiled flight (best of {n_rec}) | flight wall s | fly, no rrd s "
+              "| fly + rrd s | extra wall s | extra wall / flight wall | extra CPU s "
+              "| extra CPU / flight CPU |")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|")
         rec_cases = [
             ("pixhawk_quad · pid · S002 step + faults", REPO / "scenarios/quad_fault_demo.toml"),
             ("tilted_hex · bsmc + EKF bank · S001", REPO / "scenarios/s001_flight.toml"),
         ]
 
-        def cpu_timed(f, *args):
-            c0 = time.process_time()
-            out = f(*args)
-            return out, time.process_time() - c0
+        def fly_timed(sc, out):
+            w0, c0 = time.perf_counter(), time.process_time()
+            m = fly_run(sc, out, force=True).metrics
+            return m, time.perf_counter() - w0, time.process_time() - c0
 
         with tempfile.TemporaryDirectory() as tmp:
             for label, path in rec_cases:
-                for backend in ("python", "compiled"):
-                    sc = with_backend(load_scenario(path, duration=20.0), backend)
-                    sim = Simulation(sc)
-                    # flight and recording alternate, so that both see the same load
-                    runs, recs = [], []
-                    for _ in range(2 if backend == "python" else 7):
-                        runs.append(cpu_timed(sim.run))
-                        recs.append(cpu_timed(write_rrd, runs[-1][0], Path(tmp) / "f.rrd"))
-                    res = min((r for r, _ in runs), key=lambda r: r.wall_s)
-                    fl_cpu = min(c for _, c in runs)
-                    t0 = time.perf_counter()
-                    save_trace(Path(tmp) / "trace.npz", res.trace)
-                    npz = time.perf_counter() - t0
-                    rrd = min(m["rrd_s"] for m, _ in recs)
-                    rrd_cpu = min(c for _, c in recs)
-                    print(f"| {label} | {backend} | {res.wall_s:.3f} | {npz:.3f} | {rrd:.3f} "
-                          f"| {100 * rrd / res.wall_s:.0f} % | {100 * rrd_cpu / fl_cpu:.0f} % |")
+                sc = with_backend(load_scenario(path, duration=20.0), "compiled")
+                cases = {
+                    rrd: dataclasses.replace(
+                        sc, output=dataclasses.replace(sc.output, video=False, rrd=rrd)
+                    )
+                    for rrd in (False, True)
+                }
+                fly_timed(cases[True], Path(tmp) / "warm")  # kernels and Rerun loaded once
+                got: dict[bool, list] = {False: [], True: []}
+                for _ in range(n_rec):
+                    for rrd in (False, True):
+                        got[rrd].append(fly_timed(cases[rrd], Path(tmp) / f"rrd{rrd}"))
+                flight = min(m["wall_s"] for m, _, _ in got[False] + got[True])
+                off_w = min(w for _, w, _ in got[False])
+                on_w = min(w for _, w, _ in got[True])
+                off_c = min(c for _, _, c in got[False])
+                on_c = min(c for _, _, c in got[True])
+                # the flight's CPU time: flights alone, same process, after the others
+                sim = Simulation(cases[False])
+                fl_c = float("inf")
+                for _ in range(3):
+                    c0 = time.process_time()
+                    sim.run()
+                    fl_c = min(fl_c, time.process_time() - c0)
+                print(f"| {label} | {flight:.3f} | {off_w:.3f} | {on_w:.3f} "
+                      f"| {on_w - off_w:.3f} | {100 * (on_w - off_w) / flight:.0f} % "
+                      f"| {on_c - off_c:.3f} | {100 * (on_c - off_c) / fl_c:.0f} % |")
     if "render" in sections:
         try:
             from uav_mj.render import benchmark_fps

@@ -6,9 +6,9 @@
 Each scenario is flown in its own fresh Python process, which prints the time to import
 ``uav_mj.simulation``, to build the Simulation, and to fly (preparation included) — once with
 the scenario's compiled backend as it comes, and the flight's own ``wall_s``. With
-``--empty-cache`` the numba caches of this repository (``__pycache__/*.nbi``, ``*.nbc``) are
-deleted first, so the first process compiles every kernel it needs and the later ones find the
-cache the earlier ones wrote.
+``--empty-cache`` this project's numba cache (:mod:`uav_mj._cache`, and any ``*.nbi`` or
+``*.nbc`` beside the sources) is deleted first, so the first process compiles every kernel it
+needs and the later ones find the cache the earlier ones wrote.
 """
 
 from __future__ import annotations
@@ -47,7 +47,17 @@ print(json.dumps({{"import_s": t1 - t0, "build_s": t2 - t1, "first_run_s": t3 - 
 
 
 def clear_caches() -> int:
+    """Delete this project's numba cache (:mod:`uav_mj._cache`) and any cache files numba wrote
+    beside the sources; returns how many files went."""
+    import shutil
+
+    from uav_mj._cache import numba_cache_dir
+
     n = 0
+    folder = numba_cache_dir()
+    if folder.is_dir():
+        n += sum(1 for f in folder.rglob("*") if f.is_file())
+        shutil.rmtree(folder)
     for pattern in ("*.nbi", "*.nbc"):
         for f in REPO.glob(f"**/__pycache__/{pattern}"):
             if ".venv" in f.parts:

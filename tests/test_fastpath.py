@@ -10,6 +10,7 @@ Flown both ways, every trace array must be *identical*, for every scenario featu
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -387,7 +388,10 @@ def test_the_callback_module_is_generated_cached_and_replaced_when_sources_chang
     files = sorted(tmp_path.glob(f"{prefix}*.py"))
     assert len(files) == 1 and files[0] != stale  # the stale version is gone
     assert files[0].stem.endswith(fastpath.codegen._sources_digest([kernel, None]))
-    assert list((tmp_path / "__pycache__").glob("*.nbi"))  # numba cached the callback
+    # numba cached the callback, in the project's cache folder (uav_mj/_cache.py)
+    import numba
+
+    assert list(Path(numba.config.CACHE_DIR).rglob(f"{files[0].stem}*.nbi"))
     # the digest covers a kernel's own source file, wherever it lives: edit it, and the
     # callback is rebuilt under a new name
     import types

@@ -15,7 +15,7 @@ from conftest import make_scenario
 
 from uav_mj.cli import main
 from uav_mj.replay import ReplayError, recording_path, replay, rerun_executable
-from uav_mj.rerun_log import _packed, change_points, vehicle_geometry, write_rrd
+from uav_mj.rerun_log import _packed, _stacked, change_points, vehicle_geometry, write_rrd
 from uav_mj.runner import fly_to_folder
 from uav_mj.simulation import Simulation
 from uav_mj.trace import load_trace
@@ -335,6 +335,35 @@ def test_no_rrd_when_disabled(tmp_path):
     assert (tmp_path / "trace.npz").exists() and not (tmp_path / "flight.rrd").exists()
 
 
+def test_failed_recording_keeps_the_run_folder_and_raises(tmp_path, monkeypatch):
+    import uav_mj.rerun_log as rerun_log
+
+    def broken(*args, **kw):
+        raise RuntimeError("no space for flight.rrd")
+
+    monkeypatch.setattr(rerun_log, "write_rrd", broken)
+    with pytest.raises(RuntimeError, match="no space"):
+        fly_to_folder(make_scenario(sim={"duration_s": 0.1}, **TABLES), tmp_path / "run")
+    assert (tmp_path / "run" / "trace.npz").exists()
+    assert (tmp_path / "run" / "metrics.json").exists()
+    assert not (tmp_path / "run" / "flight.rrd").exists()
+
+
+def test_diverged_flight_records_up_to_the_divergence(tmp_path):
+    """A flight that blows up: flight.rrd holds every trace sample up to then, and the
+    divergence."""
+    kick = {"kind": "torque", "axis": "x", "profile": {"kind": "step", "t0": 0.2, "value": 1e6}}
+    sc = make_scenario(sim={"duration_s": 1.0}, **TABLES, disturbances=[kick])
+    metrics = fly_to_folder(sc, tmp_path)
+    assert metrics["diverged"] is True
+    t = load_trace(tmp_path / "trace.npz")["t"]
+    data = _read(tmp_path / "flight.rrd")
+    rows = data["/position"]["Scalars:scalars"]
+    assert [r[0] for r in rows] == list(np.round(t * 1e9).astype(np.int64))
+    assert 200 <= len(t) < 1001
+    assert any("diverged" in v[0] for _, v in data["/diagnosis"]["TextLog:text"])
+
+
 def test_change_points():
     x = np.array([1.0] * 10 + [0.5] * 10 + [0.2] * 20)
     assert list(change_points(x)) == [0, 9, 10, 19, 20, 39]
@@ -343,6 +372,18 @@ def test_change_points():
     # columns changing at different samples: the union, so every column is exact
     y = np.column_stack([x, np.array([0.0] * 30 + [1.0] * 10)])
     assert list(change_points(y)) == [0, 9, 10, 19, 20, 29, 30, 39]
+    # dense in a later column only (the first is constant): dense, not cut to the first's
+    z = np.column_stack([np.ones(40), np.sin(np.arange(40.0))])
+    assert change_points(z) is None and change_points(z[:, ::-1]) is None
+
+
+def test_stacked_columns_are_the_trace_columns():
+    rng = np.random.default_rng(3)
+    tr = {"t": np.arange(7.0), "a": rng.normal(size=(7, 3)), "b": rng.normal(size=(7, 2))}
+    ser = [("a", 0, "", (0, 0, 0)), ("a", 1, "", (0, 0, 0)), ("b", 1, "", (0, 0, 0)),
+           ("a", 2, "", (0, 0, 0)), ("b", 0, "", (0, 0, 0)), ("b", 1, "", (0, 0, 0))]
+    want = np.column_stack([tr[k][:, c] for k, c, _, _ in ser])
+    assert np.array_equal(_stacked(tr, ser), want)
 
 
 def test_replay_prints_how_to_without_display(flown, monkeypatch, capsys):

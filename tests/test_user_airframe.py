@@ -171,6 +171,34 @@ def test_ekf_bank_diagnoses_a_fault_of_each_rotor_of_the_user_quad(rotor: int, k
     assert tr["est_gain"][-1, rotor - 1] == pytest.approx(1.0 - rho, abs=0.01)
 
 
+@pytest.mark.parametrize(("rotors", "rho"), [((2,), 0.35), ((1, 3), 0.25)])
+def test_joint_diagnoser_isolates_losses_on_the_user_quad(
+    rotors: tuple[int, ...], rho: float
+) -> None:
+    """The joint diagnoser (docs/diagnosis.md) on the user's model: one loss, and two losses
+    50 ms apart, each isolated on its own rotor with β̂ = ρ, the others left healthy."""
+    t0 = 1.5
+    sc = make_scenario(
+        str(MODEL),
+        sim={"backend": "compiled", "duration_s": 2.5, "seed": 5},
+        observer={"enabled": True, "name": "joint_ekf", "rate_hz": 500.0},
+        sensors=PIXHAWK_MOCAP_NOISE,
+        faults=[{"actuator": f"thrust{r}", "type": "loss",
+                 "profile": {"kind": "step", "t0": t0 + 0.05 * k, "value": rho}}
+                for k, r in enumerate(rotors)],
+    )
+    tr = Simulation(sc).run().trace
+    t, cls, g = tr["t"], tr["fault_class"], tr["est_gain"]
+    assert np.all(cls[t < t0] == 0)  # no false alarm before the first fault
+    want = np.zeros(4, dtype=int)
+    for r in rotors:
+        want[r - 1] = 1  # gain fault
+        flagged = t[cls[:, r - 1] == 1]
+        assert flagged.size and flagged[0] < t0 + 0.05 * (len(rotors) - 1) + 0.3
+        assert g[-1, r - 1] == pytest.approx(1.0 - rho, abs=0.05)
+    np.testing.assert_array_equal(cls[-1], want)
+
+
 def test_a_relative_path_is_resolved_against_the_scenario_file(tmp_path: Path) -> None:
     (tmp_path / "models").mkdir()
     shutil.copy(MODEL, tmp_path / "models" / "mine.xml")

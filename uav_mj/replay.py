@@ -75,6 +75,9 @@ def _why_invalid(why: str) -> str:
         return "it is not a Rerun recording"
     if "footer" in low or "manifest" in low:
         return "it is incomplete (truncated: no footer)"
+    if "exceeds file size" in low or "unexpected end" in low or "unexpected eof" in low:
+        # rerun-sdk 0.45 reads up to the cut before it looks for the footer
+        return "it is incomplete (truncated: a message runs past the end of the file)"
     return why if len(why) < 200 else why[:197] + "..."
 
 

@@ -7,7 +7,9 @@ default blueprint is one entity holding all its series as one multi-instance ``S
 column, and an entity whose series are all piecewise constant (fault truth, the diagnosed
 class) is logged only at the samples on both sides of each change, which reproduces it exactly.
 The vehicle is the airframe's own MJCF geometry, logged once (static) in the vehicle frame and
-moved by one ``Transform3D`` column.
+moved by one ``Transform3D`` column. It is written after the flight, on the caller's thread:
+docs/outputs.md "Cost" has the numbers, and why a thread (during the flight, or beside
+``trace.npz``) costs more than it saves.
 
 Timeline ``sim_time`` (a duration: seconds of simulated time). Entity tree (docs/outputs.md),
 SI units as in ``trace.npz``; ``<act>`` is each actuator's MJCF name (``rotor1`` …)::
@@ -154,11 +156,31 @@ def change_points(x: np.ndarray) -> np.ndarray | None:
     n = len(X)
     if n < 8:
         return None
+    # one column's changes are among all columns' changes: a first column that changes too
+    # often settles it at 1/k of the cost (the continuous signals, which are most of them)
+    if 2 * np.count_nonzero(X[1:, 0] != X[:-1, 0]) + 2 > n // 4:
+        return None
     # NaN != NaN: a NaN series is never sparse
     ch = np.flatnonzero((X[1:] != X[:-1]).any(axis=1)) + 1
     if 2 * len(ch) + 2 > n // 4:
         return None
     return np.unique(np.concatenate(([0, n - 1], ch - 1, ch)))
+
+
+def _stacked(tr: Any, ser: list[Series]) -> np.ndarray:
+    """(n, len(ser)) float: the series' columns side by side, copied a whole array at a time
+    where consecutive series are consecutive columns of one trace key (most of them)."""
+    X = np.empty((len(tr["t"]), len(ser)))
+    i = 0
+    while i < len(ser):
+        key, c0 = ser[i][0], ser[i][1]
+        j = i + 1
+        while j < len(ser) and ser[j][0] == key and ser[j][1] == c0 + (j - i):
+            j += 1
+        a = np.asarray(tr[key])
+        X[:, i:j] = a.reshape(len(a), -1)[:, c0 : c0 + (j - i)]
+        i = j
+    return X
 
 
 def _packed(rgb: tuple[int, int, int]) -> int:
@@ -563,7 +585,7 @@ def write_rrd(
             d_color = rr.SeriesLines.descriptor_colors()
             for ent, ser in entities.items():
                 k = len(ser)
-                X = np.column_stack([tr[key][:, col] for key, col, _, _ in ser]).astype(float)
+                X = _stacked(tr, ser)
                 rec.log(
                     ent,
                     [
@@ -648,8 +670,9 @@ def write_rrd(
                 columns=rr.VideoFrameReference.columns_nanos(pts[:k]),
                 strict=True,
             )
-        rec.flush()
     finally:
+        # disconnect flushes the batcher and closes the file (its writer thread is joined):
+        # a flush() before it would wait for the writer once more
         rec.disconnect()
     t1 = time.perf_counter()
     return {

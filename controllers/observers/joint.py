@@ -291,13 +291,13 @@ W_TN = W_TM + NU_MAX
 W_AD = W_TN + NU_MAX
 W_F = W_AD + 3  # (NX_MAX, NX_MAX) Jacobian
 W_T1 = W_F + NX_MAX * NX_MAX  # (NX_MAX, NX_MAX)
-W_H = W_T1 + NX_MAX * NX_MAX  # (6, NX_MAX)
-W_PH = W_H + 6 * NX_MAX  # P Hᵀ (NX_MAX, 6)
+W_H = W_T1 + NX_MAX * NX_MAX  # (6, NX_MAX), rows 3..5 used (accelerometer)
+W_PH = W_H + 6 * NX_MAX  # (P Hᵀ)ᵀ (6, NX_MAX)
 W_SM = W_PH + 6 * NX_MAX  # S (6, 6) then its Cholesky factor
-W_K = W_SM + 36  # gain (NX_MAX, 6)
+W_K = W_SM + 36  # gain, transposed (6, NX_MAX)
 W_NU = W_K + 6 * NX_MAX  # innovation (6) and S⁻¹ν (6)
 W_XP = W_NU + 12  # predicted state (NX_MAX)
-W_TMP = W_XP + NX_MAX  # one row of K (6)
+W_TMP = W_XP + NX_MAX  # spare (6): keeps the layout of S
 W_FZB = W_TMP + 6  # body-z component of the external force estimate, N
 S_EV = W_FZB + 1
 _jit = njit(cache=True, error_model="numpy", nogil=True)
@@ -438,7 +438,7 @@ def step(P, S, t, meas, u, diag_out, tel_out):
 @_jit
 def _filter(P, S, nu, meas):
     """EKF predict and update over the full state (structured: F is the identity below its
-    first three rows)."""
+    first three rows, H = [[I₃, 0], [0, Ha]])."""
     nx = 6 + 2 * nu
     od = 3 + 2 * nu  # the external force (world, N)
     x = S[S_X:S_X + nx]
@@ -446,9 +446,9 @@ def _filter(P, S, nu, meas):
     F = S[W_F:W_F + NX_MAX * NX_MAX].reshape((NX_MAX, NX_MAX))
     T1 = S[W_T1:W_T1 + NX_MAX * NX_MAX].reshape((NX_MAX, NX_MAX))
     H = S[W_H:W_H + 6 * NX_MAX].reshape((6, NX_MAX))
-    PH = S[W_PH:W_PH + 6 * NX_MAX].reshape((NX_MAX, 6))
+    PHt = S[W_PH:W_PH + 6 * NX_MAX].reshape((6, NX_MAX))
     Sm = S[W_SM:W_SM + 36].reshape((6, 6))
-    K = S[W_K:W_K + 6 * NX_MAX].reshape((NX_MAX, 6))
+    Kt = S[W_K:W_K + 6 * NX_MAX].reshape((6, NX_MAX))
     nv = S[W_NU:W_NU + 12]
     xp = S[W_XP:W_XP + NX_MAX]
     Tm = S[W_TM:W_TM + nu]
@@ -477,10 +477,8 @@ def _filter(P, S, nu, meas):
         xp[r] = acc
     for i in range(3, nx):
         xp[i] = x[i]
-    # Jacobian: ∂ω⁺/∂ω = A0 + dt J⁻¹([Jω]× − [ω]× J); parameter columns; identity elsewhere
-    for r in range(nx):
-        for c in range(nx):
-            F[r, c] = 1.0 if r == c else 0.0
+    # Jacobian rows 0..2: ∂ω⁺/∂ω = A0 + dt J⁻¹([Jω]× − [ω]× J) and the parameter columns. F is
+    # the identity below them and zero in their d columns, so only F[:3, :od] is formed and used.
     # M = [Jω]× − [ω]× J
     M = T1  # borrow the first 3×3 of the scratch
     sk_h = ((0.0, -h2, h1), (h2, 0.0, -h0), (-h1, h0, 0.0))
@@ -502,20 +500,26 @@ def _filter(P, S, nu, meas):
             F[r, 3 + nu + j] = Ct[r, j]
     # P⁻ = F P Fᵀ + Q. F is the identity below its first three rows (the parameters and d are
     # random walks), so only those rows and columns change: T1[:3] = F[:3] P, then
-    # P⁻[:3, 3:] = T1[:3, 3:], P⁻[:3, :3] = T1[:3] F[:3]ᵀ; P⁻[3:, 3:] = P[3:, 3:]
+    # P⁻[:3, 3:] = T1[:3, 3:], P⁻[:3, :3] = T1[:3] F[:3]ᵀ; P⁻[3:, 3:] = P[3:, 3:].
+    # Speed (here and below): the loops over k are outside the loops over the independent
+    # outputs, so each output still sums its terms in the order of the plain dot product (the
+    # same bits) while consecutive iterations do not wait on one add's latency; the terms that
+    # are structurally zero (F's d columns, H's zero blocks) are skipped, adding them changes
+    # no bit. P is exactly symmetric (every write is mirrored), so its rows serve as columns.
     for r in range(3):
         for c in range(nx):
-            s = 0.0
-            for k in range(nx):
-                s += F[r, k] * cov[k, c]
-            T1[r, c] = s
+            T1[r, c] = 0.0
+        for k in range(od):
+            f = F[r, k]
+            for c in range(nx):
+                T1[r, c] += f * cov[k, c]
     for r in range(3):
         for c in range(3, nx):
             cov[r, c] = T1[r, c]
             cov[c, r] = T1[r, c]
         for c in range(r, 3):
             s = 0.0
-            for k in range(nx):
+            for k in range(od):
                 s += T1[r, k] * F[c, k]
             cov[r, c] = s
             cov[c, r] = s
@@ -528,10 +532,8 @@ def _filter(P, S, nu, meas):
         k = 3 + nu + j
         if cov[k, k] > P[P_PFMAX]:
             _scale_row_col(cov, nx, k, math.sqrt(P[P_PFMAX] / cov[k, k]))
-    # --- measurement
-    for r in range(6):
-        for c in range(nx):
-            H[r, c] = 0.0
+    # --- measurement: H = [[I₃, 0], [0, Ha]]; only the accelerometer block Ha = H[3:, 3:] is
+    # stored (the gyro rows select ω, so their products are copies)
     # body-to-world rotation of the measured attitude: the force's body components are Rᵀ d
     qw = meas[lay.M_QUAT]
     qx = meas[lay.M_QUAT + 1]
@@ -550,7 +552,6 @@ def _filter(P, S, nu, meas):
            1.0 - 2.0 * sc * (qx * qx + qy * qy)))
     im = 1.0 / P[P_MASS]
     for r in range(3):
-        H[r, r] = 1.0
         nv[r] = meas[lay.M_OMEGA + r] - xp[r]
         a = ad[r]
         for c in range(3):
@@ -561,21 +562,29 @@ def _filter(P, S, nu, meas):
             H[3 + r, 3 + j] = Bf[r, j] * Tn[j]
             H[3 + r, 3 + nu + j] = Bf[r, j]
         nv[3 + r] = meas[lay.M_ACC + r] - a
-    # PH = P Hᵀ, S = H P Hᵀ + R
-    for r in range(nx):
-        for c in range(6):
-            s = 0.0
-            for k in range(nx):
-                s += cov[r, k] * H[c, k]
-            PH[r, c] = s
+    # PHt = (P Hᵀ)ᵀ: the gyro rows are rows 0..2 of P, the accelerometer rows Ha P[3:, :]
+    for c in range(3):
+        for r in range(nx):
+            PHt[c, r] = cov[c, r]
+    for c in range(3, 6):
+        for r in range(nx):
+            PHt[c, r] = 0.0
+        for k in range(3, nx):
+            h = H[c, k]
+            for r in range(nx):
+                PHt[c, r] += cov[k, r] * h
+    # S = H P Hᵀ + R, lower triangle (all the Cholesky factorisation reads)
     for r in range(6):
-        for c in range(6):
-            s = 0.0
-            for k in range(nx):
-                s += H[r, k] * PH[k, c]
+        for c in range(r + 1):
+            if r < 3:
+                s = PHt[c, r]
+            else:
+                s = 0.0
+                for k in range(3, nx):
+                    s += H[r, k] * PHt[c, k]
             Sm[r, c] = s
         Sm[r, r] += P[P_R + r]
-    # Cholesky S = L Lᵀ in place (lower)
+    # Cholesky S = L Lᵀ in place (lower; the upper triangle is never read)
     for c in range(6):
         s = Sm[c, c]
         for k in range(c):
@@ -587,9 +596,6 @@ def _filter(P, S, nu, meas):
             for k in range(c):
                 s -= Sm[r, k] * Sm[c, k]
             Sm[r, c] = s / d
-    for c in range(6):
-        for r in range(c):
-            Sm[r, c] = 0.0
     # S⁻¹ν by two triangular solves; NIS = νᵀ S⁻¹ ν
     y = nv[6:12]
     for r in range(6):
@@ -606,37 +612,42 @@ def _filter(P, S, nu, meas):
             s -= Sm[k, r] * y[k]
         y[r] = s / Sm[r, r]
     S[S_NIS] = nis
-    # K = PH S⁻¹ (row by row: solve S k = PH[r])
-    tmp0 = S[W_TMP:W_TMP + 6]
-    for r in range(nx):
-        for c in range(6):
-            s = PH[r, c]
-            for k in range(c):
-                s -= Sm[c, k] * tmp0[k]
-            tmp0[c] = s / Sm[c, c]
-        for c in range(5, -1, -1):
-            s = tmp0[c]
-            for k in range(c + 1, 6):
-                s -= Sm[k, c] * tmp0[k]
-            tmp0[c] = s / Sm[c, c]
-        for c in range(6):
-            K[r, c] = tmp0[c]
+    # Kᵀ = S⁻¹ (P Hᵀ)ᵀ: the two triangular solves for every state at once (Kt[c] = column c of K)
+    for c in range(6):
+        for r in range(nx):
+            Kt[c, r] = PHt[c, r]
+        for k in range(c):
+            lck = Sm[c, k]
+            for r in range(nx):
+                Kt[c, r] -= lck * Kt[k, r]
+        d = Sm[c, c]
+        for r in range(nx):
+            Kt[c, r] /= d
+    for c in range(5, -1, -1):
+        for k in range(c + 1, 6):
+            lkc = Sm[k, c]
+            for r in range(nx):
+                Kt[c, r] -= lkc * Kt[k, r]
+        d = Sm[c, c]
+        for r in range(nx):
+            Kt[c, r] /= d
     # state update
     for r in range(nx):
-        s = xp[r]
-        for c in range(6):
-            s += K[r, c] * nv[c]
-        x[r] = s
+        x[r] = xp[r]
+    for c in range(6):
+        v = nv[c]
+        for r in range(nx):
+            x[r] += Kt[c, r] * v
     S[W_FZB] = Rm[0][2] * x[od] + Rm[1][2] * x[od + 1] + Rm[2][2] * x[od + 2]
     # P⁺ = P⁻ − K (P⁻Hᵀ)ᵀ = P⁻ − K S Kᵀ, upper triangle mirrored (symmetric by construction;
-    # the Joseph form cost 4× more at 21 states, and the added Q keeps P⁻ well inside PSD)
+    # the Joseph form cost 4× more on the hex, and the added Q keeps P⁻ well inside PSD)
     for r in range(nx):
-        for c in range(r, nx):
-            s = cov[r, c]
-            for k in range(6):
-                s -= K[r, k] * PH[c, k]
-            cov[r, c] = s
-            cov[c, r] = s
+        for k in range(6):
+            kk = Kt[k, r]
+            for c in range(r, nx):
+                cov[r, c] -= kk * PHt[k, c]
+        for c in range(r + 1, nx):
+            cov[c, r] = cov[r, c]
 
 
 @_jit

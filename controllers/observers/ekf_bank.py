@@ -245,6 +245,7 @@ from controllers.observers.ekf_filter import (
     drag_specific_force_into,
     filter_step_into,
     filter_work_size,
+    motor_lag_into,
     observable_into,
     pairwise_sum_into,
 )
@@ -288,6 +289,20 @@ R_ACC_DEFAULT = (2.5e-3, 2.5e-3, 2.5e-3)
 #: one-physics-step delay, Euler propagation), measured in docs/seed001.md.
 R_OMEGA_FLOOR = 1.0e-6
 R_ACC_FLOOR = 1.0e-4
+
+
+def r_from_sensors(gains, gyro_std, acc_std, gyro_hold: float, acc_hold: float):
+    """``gains`` with its unset measurement noise (``r_omega``, ``r_acc`` None) filled from the
+    sensor model: σ² per axis × the sample-and-hold factor, at least the model-mismatch floors.
+    Shared by every observer whose gains have those two fields (``with_sensor_noise``)."""
+    kw = {}
+    if gains.r_omega is None:
+        kw["r_omega"] = tuple(max(float(s) ** 2 * max(gyro_hold, 1.0), R_OMEGA_FLOOR)
+                              for s in gyro_std)
+    if gains.r_acc is None:
+        kw["r_acc"] = tuple(max(float(s) ** 2 * max(acc_hold, 1.0), R_ACC_FLOOR)
+                            for s in acc_std)
+    return replace(gains, **kw) if kw else gains
 
 
 @dataclass(frozen=True)
@@ -429,14 +444,7 @@ class EKFBankGains:
         least the model-mismatch floor (``R_OMEGA_FLOOR``, ``R_ACC_FLOOR``), so noise-free
         sensors still give a usable window test. Values already set are kept.
         """
-        kw = {}
-        if self.r_omega is None:
-            kw["r_omega"] = tuple(max(float(s) ** 2 * max(gyro_hold, 1.0), R_OMEGA_FLOOR)
-                                  for s in gyro_std)
-        if self.r_acc is None:
-            kw["r_acc"] = tuple(max(float(s) ** 2 * max(acc_hold, 1.0), R_ACC_FLOOR)
-                                for s in acc_std)
-        return replace(self, **kw) if kw else self
+        return r_from_sensors(self, gyro_std, acc_std, gyro_hold, acc_hold)
 
     @classmethod
     def from_dict(cls, d: dict) -> EKFBankGains:
@@ -761,16 +769,8 @@ def step(P, S, t, meas, u, diag_out, tel_out):
     T = S[S_LAG_T:S_LAG_T + nu]
     Tm = S[W_TM:W_TM + nu]
     Tn = S[W_TN:W_TN + nu]
-    if S[S_LAG_INIT] == 0.0:  # the lag state starts at the first command (steady state)
-        for j in range(nu):
-            T[j] = u[j]
-        S[S_LAG_INIT] = 1.0
-    for j in range(nu):
-        d = T[j] - u[j]
-        Tm[j] = d * P[P_MEANF + j] + u[j]
-        tn = d * P[P_DECAY + j] + u[j]
-        Tn[j] = tn
-        T[j] = tn
+    motor_lag_into(T, Tm, Tn, u[:nu], P[P_MEANF:P_MEANF + nu], P[P_DECAY:P_DECAY + nu],
+                   S[S_LAG_INIT:S_LAG_INIT + 1])
     if t < P[P_T_START] - 1e-9:  # before t_start the bank only tracks the lag (seed 001 Fig. 6)
         _outputs(P, S, nu, diag_out, tel_out)
         return

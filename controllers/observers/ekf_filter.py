@@ -43,6 +43,7 @@ __all__ = [
     "drag_specific_force_into",
     "filter_step_into",
     "filter_work_size",
+    "motor_lag_into",
     "observable_into",
     "pairwise_sum_into",
 ]
@@ -397,6 +398,26 @@ def observable_into(t, T_next, thrust_min, excited_since, window, out):
         elif excited_since[i] == np.inf:
             excited_since[i] = t
         out[i] = t - excited_since[i] >= window - 1e-9
+
+
+@_njit
+def motor_lag_into(T, Tm, Tn, u, meanf, decay, started):
+    """The first-order motor lag, exact for a command ``u`` held over the period (nominal
+    ``motor_tau``, not the truth): the period mean ``Tm = u + (T − u)·meanf`` and the thrust at
+    the next sample ``Tn = T = u + (T − u)·decay``. The lag state starts at the first command
+    (steady state): ``started[0]`` is 0 until then. Every observer that models the lag calls it.
+    """
+    nu = T.shape[0]
+    if started[0] == 0.0:
+        for j in range(nu):
+            T[j] = u[j]
+        started[0] = 1.0
+    for j in range(nu):
+        d = T[j] - u[j]
+        Tm[j] = d * meanf[j] + u[j]
+        tn = d * decay[j] + u[j]
+        Tn[j] = tn
+        T[j] = tn
 
 
 @_njit

@@ -78,13 +78,13 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numba import njit
 
-from controllers.observers.ekf_bank import R_ACC_FLOOR, R_OMEGA_FLOOR
-from controllers.observers.ekf_filter import drag_specific_force_into
+from controllers.observers.ekf_bank import r_from_sensors
+from controllers.observers.ekf_filter import drag_specific_force_into, motor_lag_into
 from uav_mj.control import layout as lay
 from uav_mj.control.layout import NU_MAX
 from uav_mj.errors import ConfigError
@@ -220,14 +220,7 @@ class JointGains:
     def with_sensor_noise(self, gyro_std, acc_std, gyro_hold: float = 1.0,
                           acc_hold: float = 1.0) -> JointGains:
         """R from the sensor model, as the seed 001 bank does (``EKFBankGains``)."""
-        kw = {}
-        if self.r_omega is None:
-            kw["r_omega"] = tuple(max(float(s) ** 2 * max(gyro_hold, 1.0), R_OMEGA_FLOOR)
-                                  for s in gyro_std)
-        if self.r_acc is None:
-            kw["r_acc"] = tuple(max(float(s) ** 2 * max(acc_hold, 1.0), R_ACC_FLOOR)
-                                for s in acc_std)
-        return replace(self, **kw) if kw else self
+        return r_from_sensors(self, gyro_std, acc_std, gyro_hold, acc_hold)
 
     @classmethod
     def from_dict(cls, d: dict) -> JointGains:
@@ -403,16 +396,8 @@ def step(P, S, t, meas, u, diag_out, tel_out):
     T = S[S_LAG_T:S_LAG_T + nu]
     Tm = S[W_TM:W_TM + nu]
     Tn = S[W_TN:W_TN + nu]
-    if S[S_LAG_INIT] == 0.0:
-        for j in range(nu):
-            T[j] = u[j]
-        S[S_LAG_INIT] = 1.0
-    for j in range(nu):
-        d = T[j] - u[j]
-        Tm[j] = d * P[P_MEANF + j] + u[j]
-        tn = d * P[P_DECAY + j] + u[j]
-        Tn[j] = tn
-        T[j] = tn
+    motor_lag_into(T, Tm, Tn, u[:nu], P[P_MEANF:P_MEANF + nu], P[P_DECAY:P_DECAY + nu],
+                   S[S_LAG_INIT:S_LAG_INIT + 1])
     if t < P[P_T_START] - 1e-9:
         _outputs(P, S, nu, diag_out, tel_out)
         return

@@ -128,6 +128,7 @@ from numba import njit
 
 from uav_mj.control.layout import A_EST_GAIN, NU_MAX, O_CMD
 from uav_mj.errors import ConfigError
+from uav_mj.linalg import cond_wide, pinv_wide
 from uav_mj.params import NominalParams
 
 __all__ = ["MODES", "P_ALLOC_N", "S_ALLOC_N", "condition_number", "pack_allocator"]
@@ -258,17 +259,18 @@ def _rebuild(P, S):
             A[r, jj] = Ba[r, jj] * gj
     for i in range(4 * NU_MAX):
         S[S_MFULL + i] = 0.0
+    M = np.empty((0, 0))  # (B diag ĝ)⁺ below, reused for the yaw direction
     if na > 0:
         if P[P_PAPER] != 0.0:
             # eq. 22 as printed: diag(ĝ)⁻¹ B⁺ (the healthy distribution, scaled up by 1/ĝ)
-            M = np.linalg.pinv(Ba)
+            M = pinv_wide(Ba, k, na)
             for ii in range(na):
                 gi = S[S_USED + idx[ii]]
                 for r in range(k):
                     S[S_MFULL + 4 * idx[ii] + r] = M[ii, r] / gi
         else:
             # (B diag ĝ)⁺: the minimum-norm command with the degraded rotors
-            M = np.linalg.pinv(A)
+            M = pinv_wide(A, k, na)
             for ii in range(na):
                 for r in range(k):
                     S[S_MFULL + 4 * idx[ii] + r] = M[ii, r]
@@ -291,7 +293,7 @@ def _rebuild(P, S):
             for jj in range(na):
                 acc += A[r, jj] * Bz[jj]
             ABz[r] = acc
-        Ap = np.linalg.pinv(A)
+        Ap = M if P[P_PAPER] == 0.0 else pinv_wide(A, k, na)
         v = np.empty(na)
         for jj in range(na):
             acc = 0.0
@@ -331,8 +333,7 @@ def _rebuild(P, S):
                 else:
                     v_ = P[P_JB + r * NU_MAX + j]
                 Bat[r, jj] = v_ * gj
-        sv = np.linalg.svd(Bat, full_matrices=False)[1]
-        S[S_COND] = sv[0] / sv[-1] if sv[-1] > 0 else math.inf
+        S[S_COND] = cond_wide(Bat, kk, na)
 
 
 @njit(cache=True)

@@ -110,6 +110,7 @@ from uav_mj.config import rng
 from uav_mj.control.controller import ControllerContext
 from uav_mj.control.layout import (
     A_DIAG,
+    A_EST_ACCEL,
     A_EST_GAIN,
     A_OR_BIAS,
     A_OR_DIST,
@@ -442,11 +443,17 @@ def _faults(P: np.ndarray, aux: np.ndarray) -> tuple[
         # (measured on S000-quad: a 0.17 m steady z error). The bounds stay as robustness.
         return (0.0, 0.0, 0.0, 0.0, P[G_F0], P[G_F0 + 1], P[G_F0 + 2], P[G_F0 + 3],
                 D0, D1, D2, D3, 0.0, d0)
-    if kn == KN_ESTIMATED and aux[A_DIAG] != 0.0 and P[G_CHF] != 0.0:
-        return (_rho(aux[A_EST_GAIN], rmax), _rho(aux[A_EST_GAIN + 1], rmax),
-                _rho(aux[A_EST_GAIN + 2], rmax), _rho(aux[A_EST_GAIN + 3], rmax),
-                P[G_F0], P[G_F0 + 1], P[G_F0 + 2], P[G_F0 + 3],
-                P[G_D0], P[G_D0 + 1], P[G_D0 + 2], P[G_D0 + 3], 0.0, 0.0)
+    if kn == KN_ESTIMATED and aux[A_DIAG] != 0.0:
+        # d1: the diagnoser's external acceleration estimate where the oracle has the truth
+        # (zero from an observer without one, the seed 001 bank); the robust term stays
+        d0 = aux[A_EST_ACCEL + 2]
+        if P[G_CHF] != 0.0:
+            return (_rho(aux[A_EST_GAIN], rmax), _rho(aux[A_EST_GAIN + 1], rmax),
+                    _rho(aux[A_EST_GAIN + 2], rmax), _rho(aux[A_EST_GAIN + 3], rmax),
+                    P[G_F0], P[G_F0 + 1], P[G_F0 + 2], P[G_F0 + 3],
+                    P[G_D0], P[G_D0 + 1], P[G_D0 + 2], P[G_D0 + 3], 0.0, d0)
+        return (0.0, 0.0, 0.0, 0.0, P[G_F0], P[G_F0 + 1], P[G_F0 + 2], P[G_F0 + 3],
+                P[G_D0], P[G_D0 + 1], P[G_D0 + 2], P[G_D0 + 3], 0.0, d0)
     return (0.0, 0.0, 0.0, 0.0, P[G_F0], P[G_F0 + 1], P[G_F0 + 2], P[G_F0 + 3],
             P[G_D0], P[G_D0 + 1], P[G_D0 + 2], P[G_D0 + 3], 0.0, 0.0)
 

@@ -14,6 +14,12 @@ and ``campaigns/quad_faults.toml`` (a reduced run: ``--max-flights N``). From th
 
 ``--healthy`` also flies two 20 s healthy noisy flights (the tilted hex in s001's gusty wind,
 the quad hovering) with the joint diagnoser and counts their alarms.
+
+``--speed`` times the compiled s001 flight (tilted hex, backstepping SMC, gusty wind, 1 kHz
+physics) with no observer, the joint diagnoser (with and without the controller's
+reconfiguration, at 1 kHz and 500 Hz) and the seed 001 bank, and seed 000's quad flight with the
+joint diagnoser in ``estimated`` mode: CPU time per physics step (the flights interleaved,
+best of ``--repeats``; CPU time because the wall time of a shared machine swings with its load).
 """
 
 from __future__ import annotations
@@ -119,12 +125,120 @@ def healthy_flights() -> list[str]:
     return md
 
 
+def speed(repeats: int = 7, duration: float = 6.0) -> list[str]:
+    import time
+
+    from uav_mj.scenario import load_scenario
+    from uav_mj.simulation import Simulation
+
+    hexp, quadp = REPO / "scenarios/s001_flight.toml", REPO / "scenarios/s000_quad.toml"
+    cases = [
+        ("tilted hex, s001 flight: no observer", hexp, ("observer.enabled=false",)),
+        ("… joint diagnoser 1 kHz, controller `reconfigure = false`", hexp,
+         (*JOINT, "controller.gains.reconfigure=false")),
+        ("… joint diagnoser 1 kHz (the scenario with `observer.name = \"joint_ekf\"`)", hexp,
+         JOINT),
+        ("… joint diagnoser 500 Hz, controller 1 kHz", hexp, (*JOINT, "observer.rate_hz=500.0")),
+        ("… seed 001 bank 1 kHz (the scenario as shipped)", hexp, ()),
+        ("Pixhawk quad, s000 faults, RGFTSMC: oracle", quadp, ()),
+        ("… joint diagnoser 1 kHz, `knowledge = \"estimated\"`", quadp,
+         (*JOINT, "controller.knowledge=estimated")),
+    ]
+    sims = []
+    for _, path, over in cases:
+        sc = load_scenario(path, [*over, "output.rrd=false", "sim.backend=compiled"],
+                           duration=duration)
+        sim = Simulation(sc)
+        sim.run()  # kernels loaded, callback compiled
+        sims.append(sim)
+    best = [math.inf] * len(cases)
+    for _ in range(repeats):
+        for i, sim in enumerate(sims):
+            c0 = time.process_time()
+            res = sim.run()
+            best[i] = min(best[i], (time.process_time() - c0) / res.physics_steps * 1e6)
+    md = [f"| compiled, {duration:g} s flights, CPU time, best of {repeats} | µs / physics step "
+          "| real-time factor |", "|---|---:|---:|"]
+    for (label, _, _), us, sim in zip(cases, best, sims, strict=True):
+        md.append(f"| {label} | {us:.1f} | {1e6 * sim.sc.sim.dt_physics / us:.0f}× |")
+    md += ["", "| the hex's diagnoser step alone, tight loop, CPU time | µs / step |", "|---|---:|"]
+    for kib in (0, 256, 1024):
+        md.append(f"| touching {kib} KiB between steps (as MuJoCo's step does) "
+                  f"| {filter_step_us(kib * 1024, repeats):.2f} |")
+    return md
+
+
+def filter_step_us(pollute_bytes: int = 0, repeats: int = 7, n: int = 10000) -> float:
+    """CPU µs of one joint-diagnoser step on the hex in a tight loop (noisy hover measurements),
+    writing one value per cache line of ``pollute_bytes`` between steps (that loop's own time
+    subtracted), as MuJoCo's step evicts the filter's data in flight."""
+    import time
+
+    from numba import njit
+
+    from controllers.observers import joint as jm
+    from uav_mj.control import layout as lay
+    from uav_mj.params import NominalParams
+    from uav_mj.scene import ArenaSpec, build_scene
+
+    p = NominalParams.from_model(build_scene("tilted_hex", ArenaSpec())[0], "tilted_hex")
+    obs = jm.JointEKF(p, dt=0.001)
+    P, S0 = obs.kernel_P, obs.kernel_S.copy()
+    meas = np.zeros(lay.MEAS_N)
+    meas[lay.M_QUAT], meas[lay.M_ACC + 2] = 1.0, 9.81
+    u = np.asarray(p.hover_ctrl, dtype=float).copy()
+    diag, tel = np.zeros(lay.diag_n(obs.nu)), np.zeros(3 * obs.nu)
+    noise = np.random.default_rng(0).normal(size=(4096, lay.MEAS_N)) * 0.01
+    noise[:, lay.M_QUAT:lay.M_QUAT + 4] = 0.0
+    junk = np.zeros(max(1, pollute_bytes // 8))
+
+    @njit
+    def loop(P, S, meas, noise, u, diag, tel, junk, n, touch):
+        m = meas.copy()
+        for k in range(n):
+            for i in range(m.size):
+                m[i] = meas[i] + noise[k % noise.shape[0], i]
+            jm.step(P, S, 0.5 + 0.001 * k, m, u, diag, tel)
+            if touch:
+                for i in range(0, junk.size, 8):
+                    junk[i] += 1.0
+
+    @njit
+    def touch_only(junk, n):
+        for _ in range(n):
+            for i in range(0, junk.size, 8):
+                junk[i] += 1.0
+
+    args = (P, meas, noise, u, diag, tel, junk)
+    touch = pollute_bytes > 0
+
+    def run(S: np.ndarray, k: int) -> None:
+        loop(args[0], S, *args[1:], k, touch)
+
+    run(S0.copy(), 10)
+    touch_only(junk, 10)
+    best = math.inf
+    for _ in range(repeats):
+        S = S0.copy()
+        run(S, 2000)  # converged, mid-flight-like state
+        c0 = time.process_time()
+        run(S, n)
+        c1 = time.process_time()
+        touch_only(junk, n if touch else 0)
+        c2 = time.process_time()
+        best = min(best, ((c1 - c0) - (c2 - c1)) / n * 1e6)
+    return best
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--hex", type=Path, nargs="*", default=None,
                     help="hex_fault_pairs campaign folder(s), pooled")
     ap.add_argument("--quad", type=Path, default=None, help="quad_faults campaign folder")
     ap.add_argument("--healthy", action="store_true", help="also fly the 20 s healthy flights")
+    ap.add_argument("--speed", action="store_true",
+                    help="time the hex and quad flights with and without the diagnoser")
+    ap.add_argument("--repeats", type=int, default=7, help="--speed: best of this many")
     ap.add_argument("--out", type=Path, default=None, help="write the tables here (markdown)")
     a = ap.parse_args(argv)
     md: list[str] = []
@@ -152,6 +266,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         md += [*table(summary(rs, case), "case", bias=True), ""]
     if a.healthy:
         md += [*healthy_flights(), ""]
+    if a.speed:
+        md += [*speed(a.repeats), ""]
     text = "\n".join(md)
     print(text)
     if a.out:

@@ -137,3 +137,44 @@ def test_bad_gain_is_a_config_error():
         JointGains(q_gain=-1.0)
     with pytest.raises(ConfigError, match="unknown key"):
         JointGains.from_dict({"S": 1.04})
+
+
+def test_world_push_reported_as_external_acceleration(repo):
+    # a 2 m/s² world-vertical push on the quad flying seed 000's helix (tilted, so a world
+    # force and a common rotor bias can be told apart): est_accel carries it, the rotors end
+    # healthy, and the two callbacks agree bit for bit
+    over = ("faults=[]", 'disturbances=[{kind="accel", axis="z", profile={kind="step", '
+            't0=3.0, value=2.0}}]', "controller.knowledge=estimated")
+    got = {}
+    for backend in ("compiled", "python"):
+        sim, _, _ = fly(repo, "s000_quad.toml", 8.0, *over, backend=backend)
+        d = sim._diag
+        assert d.est_accel is not None
+        got[backend] = d.est_accel.copy()
+        assert d.est_accel[2] == pytest.approx(2.0, rel=0.2)
+        assert np.all(np.abs(d.est_accel[:2]) < 0.1)
+        assert np.all(d.fault_class == HEALTHY)
+    assert np.array_equal(got["compiled"], got["python"])
+
+
+def test_estimated_mode_closes_most_of_the_oracle_gap_on_seed_000(repo):
+    # seed 000's all-channel fault set as written (every rotor −36 %, thrust and torque biases,
+    # the paper's disturbances d1 … d4): RGFTSMC with the joint diagnoser's ĝ, f̂ and external
+    # acceleration recovers ≥ 80 % of the oracle's improvement over the bounds alone
+    rmse = {}
+    for mode in ("oracle", "bounds", "estimated"):
+        over = [f"controller.knowledge={mode}"]
+        sc = load_scenario(repo / "scenarios" / "s000_quad.toml",
+                           [*over, *(JOINT if mode == "estimated" else ())])
+        res = Simulation(sc).run()
+        t = res.trace["t"]
+        e = np.linalg.norm(res.trace["pos_w"] - res.trace["ref_pos_w"], axis=1)[t >= 12.0]
+        rmse[mode] = float(np.sqrt(np.mean(e ** 2)))
+    share = (rmse["bounds"] - rmse["estimated"]) / (rmse["bounds"] - rmse["oracle"])
+    assert share >= 0.8, rmse
+
+
+def test_report_force_and_report_accel_exclusive():
+    with pytest.raises(ConfigError, match="report_accel"):
+        JointGains(report_force=True)
+    JointGains(report_force=True, report_accel=False)

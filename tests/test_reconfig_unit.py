@@ -398,3 +398,37 @@ def test_the_allocators_vectors_are_the_first_slots_of_the_controllers(make):
     assert ctrl._P.size > P_ALLOC_N and ctrl._S.size > S_ALLOC_N
     assert ctrl._P[:P_ALLOC_N].tobytes() == alone._P.tobytes()
     assert ctrl._S0[:S_ALLOC_N].tobytes() == alone._S.tobytes()
+
+
+def test_in_flight_pseudo_inverse_and_condition_number_match_the_svd():
+    # the rebuild's closed forms (Cholesky of A Aᵀ, eigenvalues of B Bᵀ) against LAPACK's SVD
+    # on degraded hex and quad allocation matrices, with rotors removed; and the SVD fallback
+    # where A has lost rank
+    from uav_mj.linalg import cond_wide, pinv_wide
+
+    rng = np.random.default_rng(4)
+    for p in (hex_params(), quad_params()):
+        B4 = np.asarray(p.B4, dtype=float)
+        JB = np.linalg.inv(np.asarray(p.inertia, dtype=float)) @ B4[1:]
+        nu = B4.shape[1]
+        for _ in range(20):
+            g = rng.uniform(0.3, 1.0, nu)
+            act = np.ones(nu, dtype=bool)
+            if nu == 6 and rng.random() < 0.5:
+                act[rng.integers(nu)] = False
+            for rows in ((0, 1, 2, 3), (0, 1, 2)):
+                A = B4[np.ix_(rows, act)] * g[act]
+                M = pinv_wide(A, len(rows), int(act.sum()))
+                ref = np.linalg.pinv(A)
+                assert np.allclose(M, ref, rtol=1e-11, atol=1e-13 * np.abs(ref).max())
+                # and it is an exact right inverse of a full-row-rank A
+                assert np.allclose(A @ M, np.eye(len(rows)), atol=1e-12)
+            for kk in (3, 2):
+                Bt = JB[:kk][:, act] * g[act]
+                sv = np.linalg.svd(Bt, compute_uv=False)
+                assert cond_wide(Bt, kk, int(act.sum())) == pytest.approx(sv[0] / sv[-1],
+                                                                           rel=1e-9)
+    # rank 2 in 3 rows: the SVD's pseudo-inverse, and an infinite condition number
+    A = np.array([[1.0, 1.0, 1.0, 1.0], [1.0, -1.0, 1.0, -1.0], [2.0, 0.0, 2.0, 0.0]])
+    assert np.allclose(pinv_wide(A, 3, 4), np.linalg.pinv(A), atol=1e-14)
+    assert cond_wide(A, 3, 4) > 1e12

@@ -18,13 +18,16 @@ over it; :class:`PseudoInverseAllocator` (the Python callback) and the compiled 
 (:mod:`uav_mj.fastpath`) both call them on the same vector. The one thing computed outside them
 is the nominal pseudo-inverse, once per allocator, by NumPy (:meth:`PseudoInverseAllocator.reset`):
 numba's ``pinv`` differs from NumPy's in the last bit for the quad's ``B``, and every flight
-flown so far started from NumPy's.
+flown so far started from NumPy's. The rebuilds in flight use :func:`uav_mj.linalg.pinv_wide`
+(closed form, the SVD where that would lose digits).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from uav_mj.linalg import pinv_wide
 
 AXES = ("thrust", "roll", "pitch", "yaw")
 
@@ -72,7 +75,7 @@ def rebuild(A, nu):
             if A[o[AO_AXES] + r] != 0.0:
                 Be[i, j] = A[o[AO_BMAT] + r * nu + j] * gj
                 i += 1
-    Pr = np.linalg.pinv(Be)
+    Pr = pinv_wide(Be, nr, nu)
     for j in range(nu):
         i = 0
         for c in range(4):

@@ -160,8 +160,12 @@ def change_points(x: np.ndarray) -> np.ndarray | None:
     # often settles it at 1/k of the cost (the continuous signals, which are most of them)
     if 2 * np.count_nonzero(X[1:, 0] != X[:-1, 0]) + 2 > n // 4:
         return None
-    # NaN != NaN: a NaN series is never sparse
-    ch = np.flatnonzero((X[1:] != X[:-1]).any(axis=1)) + 1
+    # NaN != NaN: a NaN series is never sparse. Column by column: NumPy's any(axis=1) over
+    # rows of a few values costs 3-5× more than k whole-column comparisons
+    changed = X[1:, 0] != X[:-1, 0]
+    for c in range(1, X.shape[1]):
+        changed |= X[1:, c] != X[:-1, c]
+    ch = np.flatnonzero(changed) + 1
     if 2 * len(ch) + 2 > n // 4:
         return None
     return np.unique(np.concatenate(([0, n - 1], ch - 1, ch)))

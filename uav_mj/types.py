@@ -76,13 +76,16 @@ class Diagnosis:
     3 bias, 4 fault detected but not isolated: the residual is significant and no hypothesis
     explains it, the actuator named is the likeliest); ``isolated`` is the index of the
     actuator the bank blames (−1: none); ``est_bias`` (nu,) the estimated additive thrust bias
-    f̂ (N), or None for an observer that does not estimate one (the seed 001 bank).
+    f̂ (N), or None for an observer that does not estimate one (the seed 001 bank);
+    ``est_accel`` (3,) the external acceleration (force / mass, world axes, m/s²) the observer
+    attributes to the environment rather than to an actuator, or None (the seed 001 bank).
     """
 
     est_gain: np.ndarray
     fault_class: np.ndarray
     isolated: int = -1
     est_bias: np.ndarray | None = None
+    est_accel: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -70,8 +70,12 @@ The law is written once: :func:`step` (numba) over the flat arrays of :func:`pac
 function. The filter reads only ``meas`` (gyro, accelerometer; velocity and attitude estimate
 for the drag model) and the commands it was given; it never sees the fault truth.
 
-Diagnosis output ``diag_out`` (``3 nu + 1``): ``[est_gain (nu), class (nu), isolated,
-est_bias (nu)]`` (``DIAG_BIAS``: the compiled path reads the bias block).
+Diagnosis output ``diag_out`` (``uav_mj.control.layout.diag_n(nu)`` = ``3 nu + 4``):
+``[est_gain (nu), class (nu), isolated, est_bias (nu), est_accel (3)]`` (``DIAG_BIAS``,
+``DIAG_ACCEL``: the compiled path reads those blocks). ``est_accel`` is the external force
+estimate divided by the nominal mass, world axes: in ``estimated`` mode a controller that
+compensates a known disturbance (seed 000's RGFTSMC, eq. 36's d₁) uses it where the oracle
+hands it the truth.
 """
 
 from __future__ import annotations
@@ -101,8 +105,10 @@ from uav_mj.types import (
 )
 
 MIRRORS = "controllers.observers.joint:JointEKF"
-#: diag_out carries est_bias after ``isolated`` (uav_mj/fastpath/ reads it).
+#: diag_out carries est_bias after ``isolated`` and est_accel after it (uav_mj/fastpath/ reads
+#: them).
 DIAG_BIAS = True
+DIAG_ACCEL = True
 
 NX_MAX = 6 + 2 * NU_MAX
 EV_REC = 6  # t, rotor, old, new, β̂, f̂
@@ -160,6 +166,10 @@ class JointGains:
         Add the estimated external force's body-z component, shared equally, to
         ``est_bias`` (what the allocator can cancel through the rotors; not a rotor fault:
         off by default, the classes never use it).
+    report_accel : bool
+        Put the external force estimate divided by the mass (world axes, m/s²) into
+        ``Diagnosis.est_accel``, which a controller in ``estimated`` mode compensates where its
+        oracle mode uses the true disturbance; False reports zeros there.
     """
 
     q_omega: float = 1e-7
@@ -188,11 +198,16 @@ class JointGains:
     model_drag: bool = True
     report_bias: bool = True
     report_force: bool = False
+    report_accel: bool = True
 
     def __post_init__(self) -> None:
         def bad(key: str, why: str, value: object) -> ConfigError:
             return ConfigError(f"{why}, got {value!r}", key=f"observer.gains.{key}")
 
+        if self.report_force and self.report_accel:
+            raise bad("report_force", "report_force = true puts the external force into est_bias; "
+                      "set report_accel = false too, or the force is compensated twice",
+                      self.report_force)
         for key in ("q_omega", "q_gain", "q_bias", "q_acc", "q_force", "p0_force", "window",
                     "confirm_time", "bias_rel", "not_isolated_time", "t_start",
                     "min_excitation"):
@@ -252,6 +267,7 @@ P_PFMAX = 24
 P_BIAS_REL = 25
 P_REPORT_BIAS = 26
 P_REPORT_FORCE = 27
+P_REPORT_ACCEL = 28
 P_DECAY = 32
 P_MEANF = P_DECAY + NU_MAX
 P_THRUST_MIN = P_MEANF + NU_MAX
@@ -336,6 +352,7 @@ def pack(obs: JointEKF, event_capacity: int = EVENT_CAPACITY) -> tuple[np.ndarra
     P[P_BIAS_REL] = g.bias_rel
     P[P_REPORT_BIAS] = 1.0 if g.report_bias else 0.0
     P[P_REPORT_FORCE] = 1.0 if g.report_force else 0.0
+    P[P_REPORT_ACCEL] = 1.0 if g.report_accel else 0.0
     decay, meanf = _lag_factors(p.motor_tau, dt)
     hover = np.asarray(p.hover_ctrl, dtype=float)
     P[P_DECAY:P_DECAY + nu] = decay
@@ -486,18 +503,25 @@ def _filter(P, S, nu, meas):
     # P⁻ = F P Fᵀ + Q. F is the identity below its first three rows (the parameters and d are
     # random walks), so only those rows and columns change: T1[:3] = F[:3] P, then
     # P⁻[:3, 3:] = T1[:3, 3:], P⁻[:3, :3] = T1[:3] F[:3]ᵀ; P⁻[3:, 3:] = P[3:, 3:].
-    # Speed (here and below): the loops over k are outside the loops over the independent
-    # outputs, so each output still sums its terms in the order of the plain dot product (the
-    # same bits) while consecutive iterations do not wait on one add's latency; the terms that
-    # are structurally zero (F's d columns, H's zero blocks) are skipped, adding them changes
-    # no bit. P is exactly symmetric (every write is mirrored), so its rows serve as columns.
-    for r in range(3):
-        for c in range(nx):
-            T1[r, c] = 0.0
+    # Speed (here and below, measured in a tight loop on the hex: 2.5 → 1.9 µs per step): P is
+    # exactly symmetric (every write is mirrored), so its rows serve as columns and every
+    # product reads contiguous rows; the products of F P and P Hᵀ keep three independent sums
+    # in registers (the three rows of F, of H's accelerometer block) instead of re-reading
+    # and re-writing each output once per term; P⁺ = P⁻ − K (P Hᵀ)ᵀ subtracts the six-term
+    # sum at once; the triangular solves multiply by the reciprocal of the pivot. Terms that
+    # are structurally zero (F's d columns, H's zero blocks) are skipped.
+    for c in range(nx):
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
         for k in range(od):
-            f = F[r, k]
-            for c in range(nx):
-                T1[r, c] += f * cov[k, c]
+            v = cov[c, k]  # = cov[k, c]: P is exactly symmetric, its rows serve as columns
+            a0 += F[0, k] * v
+            a1 += F[1, k] * v
+            a2 += F[2, k] * v
+        T1[0, c] = a0
+        T1[1, c] = a1
+        T1[2, c] = a2
     for r in range(3):
         for c in range(3, nx):
             cov[r, c] = T1[r, c]
@@ -551,13 +575,18 @@ def _filter(P, S, nu, meas):
     for c in range(3):
         for r in range(nx):
             PHt[c, r] = cov[c, r]
-    for c in range(3, 6):
-        for r in range(nx):
-            PHt[c, r] = 0.0
+    for r in range(nx):
+        a3 = 0.0
+        a4 = 0.0
+        a5 = 0.0
         for k in range(3, nx):
-            h = H[c, k]
-            for r in range(nx):
-                PHt[c, r] += cov[k, r] * h
+            v = cov[r, k]
+            a3 += H[3, k] * v
+            a4 += H[4, k] * v
+            a5 += H[5, k] * v
+        PHt[3, r] = a3
+        PHt[4, r] = a4
+        PHt[5, r] = a5
     # S = H P Hᵀ + R, lower triangle (all the Cholesky factorisation reads)
     for r in range(6):
         for c in range(r + 1):
@@ -605,17 +634,17 @@ def _filter(P, S, nu, meas):
             lck = Sm[c, k]
             for r in range(nx):
                 Kt[c, r] -= lck * Kt[k, r]
-        d = Sm[c, c]
+        d = 1.0 / Sm[c, c]
         for r in range(nx):
-            Kt[c, r] /= d
+            Kt[c, r] *= d
     for c in range(5, -1, -1):
         for k in range(c + 1, 6):
             lkc = Sm[k, c]
             for r in range(nx):
                 Kt[c, r] -= lkc * Kt[k, r]
-        d = Sm[c, c]
+        d = 1.0 / Sm[c, c]
         for r in range(nx):
-            Kt[c, r] /= d
+            Kt[c, r] *= d
     # state update
     for r in range(nx):
         x[r] = xp[r]
@@ -627,10 +656,10 @@ def _filter(P, S, nu, meas):
     # P⁺ = P⁻ − K (P⁻Hᵀ)ᵀ = P⁻ − K S Kᵀ, upper triangle mirrored (symmetric by construction;
     # the Joseph form cost 4× more on the hex, and the added Q keeps P⁻ well inside PSD)
     for r in range(nx):
-        for k in range(6):
-            kk = Kt[k, r]
-            for c in range(r, nx):
-                cov[r, c] -= kk * PHt[k, c]
+        k0, k1, k2, k3, k4, k5 = Kt[0, r], Kt[1, r], Kt[2, r], Kt[3, r], Kt[4, r], Kt[5, r]
+        for c in range(r, nx):
+            cov[r, c] -= (k0 * PHt[0, c] + k1 * PHt[1, c] + k2 * PHt[2, c]
+                          + k3 * PHt[3, c] + k4 * PHt[4, c] + k5 * PHt[5, c])
         for c in range(r + 1, nx):
             cov[c, r] = cov[r, c]
 
@@ -774,6 +803,10 @@ def _outputs(P, S, nu, diag_out, tel_out):
         tel_out[2 * nu + i] = ((S[S_GREP + i] - 1.0) * S[W_TN + i] + S[S_FREP + i]) \
             / P[P_HOVER + i]
     diag_out[2 * nu] = S[S_ISOLATED]
+    od = S_X + 3 + 2 * nu
+    im = 1.0 / P[P_MASS] if P[P_REPORT_ACCEL] != 0.0 else 0.0
+    for c in range(3):
+        diag_out[3 * nu + 1 + c] = S[od + c] * im
 
 
 # ------------------------------------------------------------------------------------------------
@@ -807,7 +840,8 @@ def diagnosis(P: np.ndarray, diag_out: np.ndarray) -> Diagnosis:
     nu = int(P[P_NU])
     return Diagnosis(est_gain=diag_out[:nu].copy(), fault_class=diag_out[nu:2 * nu].astype(int),
                      isolated=int(diag_out[2 * nu]),
-                     est_bias=diag_out[2 * nu + 1:3 * nu + 1].copy())
+                     est_bias=diag_out[2 * nu + 1:3 * nu + 1].copy(),
+                     est_accel=diag_out[3 * nu + 1:3 * nu + 4].copy())
 
 
 def unpack(obs: JointEKF, P: np.ndarray, S: np.ndarray) -> None:
@@ -852,7 +886,7 @@ class JointEKF:
         nu = self.nu
         self._meas = np.zeros(lay.MEAS_N)
         self._u = np.zeros(nu)
-        self._diag = np.zeros(3 * nu + 1)
+        self._diag = np.zeros(lay.diag_n(nu))
         self._tel = np.zeros(3 * nu)
         self.telemetry_names = tuple(f"{w}_{k + 1}" for w in ("ghat", "fhat", "dthrust_rel")
                                      for k in range(nu))
@@ -903,6 +937,10 @@ class JointEKF:
     @property
     def est_bias(self) -> np.ndarray:
         return self._diag[2 * self.nu + 1:3 * self.nu + 1].copy()
+
+    @property
+    def est_accel(self) -> np.ndarray:
+        return self._diag[3 * self.nu + 1:3 * self.nu + 4].copy()
 
     @property
     def fault_class(self) -> np.ndarray:

@@ -143,6 +143,8 @@ class KernelController:
             a[lay.A_EST_GAIN:lay.A_EST_GAIN + nu] = diag.est_gain
             a[lay.A_CLASS:lay.A_CLASS + nu] = diag.fault_class
             a[lay.A_ISOLATED] = diag.isolated
+            ea = diag.est_accel
+            a[lay.A_EST_ACCEL:lay.A_EST_ACCEL + 3] = 0.0 if ea is None else ea
         else:
             a[lay.A_DIAG] = 0.0
         o = self._out

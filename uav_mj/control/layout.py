@@ -61,7 +61,17 @@ A_OR_DIST = A_OR_BIAS + NU_MAX  # oracle: channel disturbance [d_z, d_φ, d_θ, 
 A_EST_GAIN = A_OR_DIST + 4  # Diagnosis.est_gain (NU_MAX)
 A_CLASS = A_EST_GAIN + NU_MAX  # Diagnosis.fault_class as floats 0/1/2 (NU_MAX)
 A_ISOLATED = A_CLASS + NU_MAX  # Diagnosis.isolated (−1: none)
-AUX_N = A_ISOLATED + 1
+A_EST_ACCEL = A_ISOLATED + 1  # Diagnosis.est_accel: external acceleration, world, m/s² (3)
+AUX_N = A_EST_ACCEL + 3
+
+# --- diag: what an observer kernel writes, offsets in units of nu:
+#     [est_gain (nu), fault_class (nu), isolated (1), est_bias (nu), est_accel (3)]
+#     (an observer without bias or acceleration estimates leaves those blocks at zero)
+
+
+def diag_n(nu: int) -> int:
+    """Length of an observer kernel's diagnosis output for ``nu`` actuators."""
+    return 3 * nu + 4
 
 # --- out: what compute returns, plus what the recorder logs
 O_CMD = 0  # output "wrench": [Fz, τx, τy, τz]; output "actuators": nu commands (NU_MAX)

@@ -9,6 +9,15 @@ the controller sent on the previous control step::
 
 It never reads the fault truth or the live model. ``events`` collects ``(t, text)`` diagnosis
 events (a rotor declared faulty, a class change) for logs and the Rerun recording.
+
+A compiled observer (a ``kernel`` module with ``pack`` and ``step``, as
+``controllers/observers/ekf_bank.py`` and ``joint.py``) writes its diagnosis into a flat
+``diag_out`` of :func:`uav_mj.control.layout.diag_n` floats: ``[est_gain (nu), fault_class (nu),
+isolated, est_bias (nu), est_accel (3)]``. An observer without bias or acceleration estimates
+leaves those blocks at zero (the buffer starts zeroed), so the allocator and, in ``estimated``
+mode, the controller (``aux[A_EST_ACCEL]``) get zeros; ``DIAG_BIAS = True`` /
+``DIAG_ACCEL = True`` in the module make the :class:`~uav_mj.types.Diagnosis` read back after a
+compiled flight carry them (else ``None``, as the Python observer reports).
 """
 
 from __future__ import annotations

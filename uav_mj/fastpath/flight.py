@@ -176,7 +176,7 @@ class CompiledFlight:
         # --- allocator, controller, observer
         self.aux = _f64(lay.AUX_N)
         self.out = _f64(lay.OUT_N)
-        self.diag = _f64(3 * nu + 1)  # est_gain, class, isolated, est_bias
+        self.diag = _f64(lay.diag_n(nu))  # est_gain, class, isolated, est_bias, est_accel
         n_otel = len(sim.observer.telemetry_names) if sim.observer is not None else 0
         self.otel = _f64(max(n_otel, 1))
         self.fst = _f64(FST_N)
@@ -413,6 +413,8 @@ class CompiledFlight:
                 isolated=int(self.diag[2 * nu]),
                 est_bias=(self.diag[2 * nu + 1:3 * nu + 1].copy()
                           if getattr(self.obs_mod, "DIAG_BIAS", False) else None),
+                est_accel=(self.diag[3 * nu + 1:3 * nu + 4].copy()
+                           if getattr(self.obs_mod, "DIAG_ACCEL", False) else None),
             )
         if self.obs_mod is not None and hasattr(self.obs_mod, "events_from_state"):
             self.events = self.obs_mod.events_from_state(self.oP, self.oS, sim.observer)

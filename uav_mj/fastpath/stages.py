@@ -260,6 +260,8 @@ def before_controller(s):
             aux[lay.A_EST_GAIN + j] = dg[j]
             aux[lay.A_CLASS + j] = dg[nu + j]
         aux[lay.A_ISOLATED] = dg[2 * nu]
+        for c in range(3):  # est_accel follows est_bias (zeros for a bank without one)
+            aux[lay.A_EST_ACCEL + c] = dg[3 * nu + 1 + c]
     else:
         aux[lay.A_DIAG] = 0.0
 

@@ -256,7 +256,9 @@ class RGFTSMC(CascadeBase):
     * ``"bounds"``: ``ρ = 0``; ``F = ctx.bounds.F``, ``D = ctx.bounds.D`` (Assumption 2); on
       thrust the robust term ``(D1 + F1/m) w(s_z)`` replaces eq. 36's exact ``−α1 f1 − d1``.
     * ``"estimated"``: as ``"bounds"``, and, when ``diag`` is given on the wrench airframe,
-      ``ρ̂_j = 1 − diag.est_gain_j``. Rotor airframe: ρ = 0 (allocation handles ρ̂).
+      ``ρ̂_j = 1 − diag.est_gain_j``. Rotor airframe: ρ = 0 (allocation handles ρ̂). Both: d1 is
+      ``diag.est_accel`` z (an observer's external acceleration estimate, zero from one without
+      it), compensated as eq. 36 does the oracle's true d1; the robust z term stays.
     * ``"none"``: ``ρ = 0``, ``F = D = 0``.
 
     ρ is clipped to ``[0, rho_max]`` before the 1/(1 − ρ) division (:func:`_faults`). After a

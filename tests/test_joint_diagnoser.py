@@ -147,10 +147,16 @@ def test_world_push_reported_as_external_acceleration(repo):
             't0=3.0, value=2.0}}]', "controller.knowledge=estimated")
     got = {}
     for backend in ("compiled", "python"):
-        sim, _, _ = fly(repo, "s000_quad.toml", 8.0, *over, backend=backend)
+        sim, res, _ = fly(repo, "s000_quad.toml", 8.0, *over, backend=backend)
         d = sim._diag
         assert d.est_accel is not None
         got[backend] = d.est_accel.copy()
+        # the same estimate is in the trace (obs_telemetry dhat_*), sample by sample
+        names = [str(n) for n in res.trace["obs_telemetry_names"]]
+        dz = res.trace["obs_telemetry"][:, names.index("dhat_z")]
+        t = res.trace["t"]
+        assert dz[-1] == d.est_accel[2]
+        assert abs(dz[(t > 2.0) & (t < 2.9)]).max() < 0.1  # before the push (after take-off)
         assert d.est_accel[2] == pytest.approx(2.0, rel=0.2)
         assert np.all(np.abs(d.est_accel[:2]) < 0.1)
         assert np.all(d.fault_class == HEALTHY)

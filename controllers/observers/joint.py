@@ -408,7 +408,8 @@ def reset_state(P: np.ndarray) -> np.ndarray:
 def step(P, S, t, meas, u, diag_out, tel_out):
     """One diagnoser step at ``t`` in place on ``S`` (module docstring). ``meas`` float64[19]
     (layout M_*), ``u`` the commands applied since the last call; writes ``diag_out[:3 nu + 1]``
-    and ``tel_out[:3 nu]`` (raw ĝ, raw f̂, effective-thrust change ΔT/T_hover per rotor)."""
+    and ``tel_out[:3 nu + 3]`` (raw ĝ, raw f̂, effective-thrust change ΔT/T_hover per rotor; the
+    external force estimate / m, world axes, m/s², whatever ``report_accel`` says)."""
     nu = int(P[P_NU])
     T = S[S_LAG_T:S_LAG_T + nu]
     Tm = S[W_TM:W_TM + nu]
@@ -804,9 +805,11 @@ def _outputs(P, S, nu, diag_out, tel_out):
             / P[P_HOVER + i]
     diag_out[2 * nu] = S[S_ISOLATED]
     od = S_X + 3 + 2 * nu
-    im = 1.0 / P[P_MASS] if P[P_REPORT_ACCEL] != 0.0 else 0.0
+    im = 1.0 / P[P_MASS]
     for c in range(3):
-        diag_out[3 * nu + 1 + c] = S[od + c] * im
+        a = S[od + c] * im
+        tel_out[3 * nu + c] = a
+        diag_out[3 * nu + 1 + c] = a if P[P_REPORT_ACCEL] != 0.0 else 0.0
 
 
 # ------------------------------------------------------------------------------------------------
@@ -887,9 +890,9 @@ class JointEKF:
         self._meas = np.zeros(lay.MEAS_N)
         self._u = np.zeros(nu)
         self._diag = np.zeros(lay.diag_n(nu))
-        self._tel = np.zeros(3 * nu)
-        self.telemetry_names = tuple(f"{w}_{k + 1}" for w in ("ghat", "fhat", "dthrust_rel")
-                                     for k in range(nu))
+        self._tel = np.zeros(3 * nu + 3)
+        self.telemetry_names = (*(f"{w}_{k + 1}" for w in ("ghat", "fhat", "dthrust_rel")
+                                  for k in range(nu)), "dhat_x", "dhat_y", "dhat_z")
         self.reset()
 
     def reset(self) -> None:

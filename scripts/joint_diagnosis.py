@@ -163,7 +163,7 @@ def speed(repeats: int = 7, duration: float = 6.0) -> list[str]:
         md.append(f"| {label} | {us:.1f} | {1e6 * sim.sc.sim.dt_physics / us:.0f}× |")
     md += ["", "| the hex's diagnoser step alone, tight loop, CPU time | µs / step |", "|---|---:|"]
     for kib in (0, 256, 1024):
-        md.append(f"| touching {kib} KiB between steps (as MuJoCo's step does) "
+        md.append(f"| touching {kib} KiB between steps "
                   f"| {filter_step_us(kib * 1024, repeats):.2f} |")
     return md
 

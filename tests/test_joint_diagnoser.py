@@ -184,3 +184,45 @@ def test_report_force_and_report_accel_exclusive():
     with pytest.raises(ConfigError, match="report_accel"):
         JointGains(report_force=True)
     JointGains(report_force=True, report_accel=False)
+
+
+def test_attitude_noise_does_not_move_the_force_into_the_rotors(repo):
+    # replay seed 000's helix flight (the 5 m/s² push, all four rotors degraded) with 3 mrad of
+    # white attitude noise added: with the diagnoser's own attitude (gyro + measurement, τ =
+    # 0.05 s) the push estimate stays put; using the measured attitude as is, the noise pulls
+    # it into the rotors' common bias (errors in the rotation of the force into body axes)
+    from dataclasses import replace
+
+    from uav_mj.control import layout as lay
+
+    sim, res, _ = fly(repo, "s000_quad.toml", 16.0, "controller.knowledge=estimated")
+    tr = res.trace
+    n = len(tr["t"]) - 1
+    meas = np.zeros((n, lay.MEAS_N))
+    for name, sl in lay.MEAS_SLICES.items():
+        meas[:, sl] = tr[f"meas_{name}"][:n]
+    rng = np.random.default_rng(3)
+    w = rng.normal(size=(n, 3)) * 0.003
+    th = np.linalg.norm(w, axis=1)
+    a, (x, y, z) = np.cos(th / 2), (np.sin(th / 2) / th * w.T)
+    q0 = meas[:, lay.M_QUAT:lay.M_QUAT + 4].T.copy()
+    noisy = meas.copy()
+    qw, qx, qy, qz = q0
+    noisy[:, lay.M_QUAT:lay.M_QUAT + 4] = np.stack([  # q ⊗ δq
+        qw * a - qx * x - qy * y - qz * z, qw * x + qx * a + qy * z - qz * y,
+        qw * y - qx * z + qy * a + qz * x, qw * z + qx * y - qy * x + qz * a], 1)
+
+    def push(m, gains):
+        obs = JointEKF(sim.params, gains, sim.observer.dt)
+        sim.reset()
+        u, d = sim.data.ctrl.copy(), []
+        for j, t in enumerate(tr["t"][:n]):
+            d.append(obs.step_arrays(float(t), m[j], u).est_accel[2])
+            u = tr["thrust_cmd"][j]
+        return float(np.mean(np.asarray(d)[tr["t"][:n] > 14.0]))
+
+    g = sim.observer.gains
+    clean = push(meas, g)
+    assert clean == pytest.approx(5.0, rel=0.1)
+    assert push(noisy, g) == pytest.approx(clean, rel=0.02)
+    assert push(noisy, replace(g, attitude_tau=0.0)) < 0.85 * clean

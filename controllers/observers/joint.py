@@ -24,7 +24,8 @@ modelled as ``g_i T_i + f_i`` with ``T_i`` the lagged command (the simulator's f
   ``C_τ = dt J⁻¹B_τ``.
 * g, f, d: random walks (variances ``q_gain``, ``q_bias``, ``q_force`` per step).
 * Measurement ``z = [gyro; accelerometer]``,
-  ``h(x) = [ω⁺; B_F (g ⊙ T⁺ + f)/m + a_drag + Rᵀ d/m]`` with R the *measured* attitude: the
+  ``h(x) = [ω⁺; B_F (g ⊙ T⁺ + f)/m + a_drag + Rᵀ d/m]`` with R the diagnoser's attitude (the gyro
+  and the measured attitude, complementary, ``attitude_tau``): the
   accelerometer is algebraic in the parameters, so it enters as a measurement of them,
   H = [[I₃, 0, 0, 0], [0, B_F diag(T⁺)/m, B_F/m, Rᵀ/m]]; update P − K S Kᵀ, symmetrised.
   ``r_acc`` is inflated by ``q_acc``
@@ -166,6 +167,16 @@ class JointGains:
         Add the estimated external force's body-z component, shared equally, to
         ``est_bias`` (what the allocator can cancel through the rotors; not a rotor fault:
         off by default, the classes never use it).
+    attitude_tau : float
+        Time constant, s, of the diagnoser's own attitude: the gyro integrated and pulled
+        towards the measured attitude (a complementary filter; 0: the measured attitude as is).
+        The filter rotates its world-frame force estimate into body axes with it, and white
+        attitude noise there is not harmless: it adds noise to the world-force hypothesis'
+        prediction and none to a body-fixed bias', so the filter drifts towards the bias (in
+        an open-loop replay of seed 000's helix, 0.002 rad of attitude noise moved 1.2 of the
+        4.8 m/s² push estimate into the rotors' biases, 0.004 rad 2.7; a constant 0.002 rad
+        offset moved nothing). 0.05 s cuts that noise ≈ 6× (the gyro's own noise, integrated
+        over τ, stays below 1e-4 rad).
     report_accel : bool
         Put the external force estimate divided by the mass (world axes, m/s²) into
         ``Diagnosis.est_accel``, which a controller in ``estimated`` mode compensates where its
@@ -199,6 +210,7 @@ class JointGains:
     report_bias: bool = True
     report_force: bool = False
     report_accel: bool = True
+    attitude_tau: float = 0.05
 
     def __post_init__(self) -> None:
         def bad(key: str, why: str, value: object) -> ConfigError:
@@ -210,7 +222,7 @@ class JointGains:
                       self.report_force)
         for key in ("q_omega", "q_gain", "q_bias", "q_acc", "q_force", "p0_force", "window",
                     "confirm_time", "bias_rel", "not_isolated_time", "t_start",
-                    "min_excitation"):
+                    "min_excitation", "attitude_tau"):
             if getattr(self, key) < 0:
                 raise bad(key, "must be ≥ 0", getattr(self, key))
         for key in ("p0_gain", "p0_bias", "p_gain_max", "p_bias_max", "delta",
@@ -268,6 +280,7 @@ P_BIAS_REL = 25
 P_REPORT_BIAS = 26
 P_REPORT_FORCE = 27
 P_REPORT_ACCEL = 28
+P_ATT_ALPHA = 29  # complementary-filter gain per step, dt / (τ + dt); 1: measured
 P_DECAY = 32
 P_MEANF = P_DECAY + NU_MAX
 P_THRUST_MIN = P_MEANF + NU_MAX
@@ -308,7 +321,8 @@ W_NU = W_K + 6 * NX_MAX  # innovation (6) and S⁻¹ν (6)
 W_XP = W_NU + 12  # predicted state (NX_MAX)
 W_TMP = W_XP + NX_MAX  # spare (6): keeps the layout of S
 W_FZB = W_TMP + 6  # body-z component of the external force estimate, N
-S_EV = W_FZB + 1
+S_QF = W_FZB + 1  # the diagnoser's attitude (w, x, y, z); w = 0 before the first sample
+S_EV = S_QF + 4
 _jit = njit(cache=True, error_model="numpy", nogil=True)
 
 
@@ -353,6 +367,7 @@ def pack(obs: JointEKF, event_capacity: int = EVENT_CAPACITY) -> tuple[np.ndarra
     P[P_REPORT_BIAS] = 1.0 if g.report_bias else 0.0
     P[P_REPORT_FORCE] = 1.0 if g.report_force else 0.0
     P[P_REPORT_ACCEL] = 1.0 if g.report_accel else 0.0
+    P[P_ATT_ALPHA] = dt / (g.attitude_tau + dt)
     decay, meanf = _lag_factors(p.motor_tau, dt)
     hover = np.asarray(p.hover_ctrl, dtype=float)
     P[P_DECAY:P_DECAY + nu] = decay
@@ -425,17 +440,51 @@ def step(P, S, t, meas, u, diag_out, tel_out):
         S[S_STARTED] = 1.0
         _outputs(P, S, nu, diag_out, tel_out)
         return
+    qf = S[S_QF:S_QF + 4]
+    _attitude(P, qf, meas)
     ad = S[W_AD:W_AD + 3]
     if P[P_USE_DRAG] != 0.0:
         drag_specific_force_into(ad, P[P_DRAG_LIN:P_DRAG_LIN + 3], P[P_DRAG_QUAD:P_DRAG_QUAD + 3],
-                                 P[P_MASS], meas[lay.M_VEL:lay.M_VEL + 3],
-                                 meas[lay.M_QUAT:lay.M_QUAT + 4])
+                                 P[P_MASS], meas[lay.M_VEL:lay.M_VEL + 3], qf)
     else:
         for c in range(3):
             ad[c] = 0.0
     _filter(P, S, nu, meas)
     _decide(P, S, nu, t)
     _outputs(P, S, nu, diag_out, tel_out)
+
+
+@_jit
+def _attitude(P, q, meas):
+    """The diagnoser's attitude ``q`` (in place): the previous one turned by the measured body
+    rate over one step (first order), then pulled by ``P_ATT_ALPHA`` towards the measured
+    attitude (normalised linear blend on the same hemisphere, a complementary filter); the
+    measured attitude itself at the first sample or with ``attitude_tau = 0``."""
+    mw, mx, my, mz = (meas[lay.M_QUAT], meas[lay.M_QUAT + 1], meas[lay.M_QUAT + 2],
+                      meas[lay.M_QUAT + 3])
+    a = P[P_ATT_ALPHA]
+    if (q[0] == 0.0 and q[1] == 0.0 and q[2] == 0.0 and q[3] == 0.0) or a >= 1.0:
+        q[0], q[1], q[2], q[3] = mw, mx, my, mz
+        return
+    h = 0.5 * P[P_DT]
+    wx, wy, wz = meas[lay.M_OMEGA] * h, meas[lay.M_OMEGA + 1] * h, meas[lay.M_OMEGA + 2] * h
+    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+    # q ⊗ (1, ω dt / 2): the body rate turns the body frame
+    pw = qw - qx * wx - qy * wy - qz * wz
+    px = qx + qw * wx + qy * wz - qz * wy
+    py = qy + qw * wy + qz * wx - qx * wz
+    pz = qz + qw * wz + qx * wy - qy * wx
+    if pw * mw + px * mx + py * my + pz * mz < 0.0:
+        mw, mx, my, mz = -mw, -mx, -my, -mz
+    pw += a * (mw - pw)
+    px += a * (mx - px)
+    py += a * (my - py)
+    pz += a * (mz - pz)
+    n = math.sqrt(pw * pw + px * px + py * py + pz * pz)
+    if not n > 0.0:  # a NaN measurement: restart from the next one
+        q[0] = q[1] = q[2] = q[3] = 0.0
+        return
+    q[0], q[1], q[2], q[3] = pw / n, px / n, py / n, pz / n
 
 
 @_jit
@@ -544,11 +593,11 @@ def _filter(P, S, nu, meas):
             _scale_row_col(cov, nx, k, math.sqrt(P[P_PFMAX] / cov[k, k]))
     # --- measurement: H = [[I₃, 0], [0, Ha]]; only the accelerometer block Ha = H[3:, 3:] is
     # stored (the gyro rows select ω, so their products are copies)
-    # body-to-world rotation of the measured attitude: the force's body components are Rᵀ d
-    qw = meas[lay.M_QUAT]
-    qx = meas[lay.M_QUAT + 1]
-    qy = meas[lay.M_QUAT + 2]
-    qz = meas[lay.M_QUAT + 3]
+    # body-to-world rotation of the diagnoser's attitude: the force's body components are Rᵀ d
+    qw = S[S_QF]
+    qx = S[S_QF + 1]
+    qy = S[S_QF + 2]
+    qz = S[S_QF + 3]
     n2 = qw * qw + qx * qx + qy * qy + qz * qz
     if n2 > 0.0:
         sc = 1.0 / n2

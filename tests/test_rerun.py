@@ -427,3 +427,29 @@ def test_replay_missing_recording_is_an_error(tmp_path, capsys):
     missing = tmp_path / "nope"
     assert main(["replay", str(missing)]) == 2  # a path the user gave: bad input
     assert f"run folder not found: {missing}" in capsys.readouterr().err
+
+
+def test_joint_diagnoser_estimates_are_recorded(tmp_path, repo):
+    # an observer that reports f̂ and d̂/m (the joint diagnoser): f̂ beside the bias truth, and
+    # the external-acceleration estimate in a plot of its own, every sample equal to the trace
+    from uav_mj.scenario import load_scenario
+
+    sc = load_scenario(repo / "scenarios" / "quad_hover.toml", [
+        "observer.enabled=true", 'observer.name="joint_ekf"', "observer.rate_hz=1000.0",
+        "observer.gains={}", 'faults=[{actuator="rotor2", type="bias", profile={kind="step", '
+        't0=0.3, value=0.3}}]'], duration=0.8)
+    res = Simulation(sc).run()
+    write_rrd(res, tmp_path / "j.rrd")
+    data = _read(tmp_path / "j.rrd")
+    tr = res.trace
+    names = [str(n) for n in tr["obs_telemetry_names"]]
+    t, v = _series(data, "/diagnosis/external_accel")
+    assert len(t) == len(tr["t"])
+    assert np.array_equal(v, tr["obs_telemetry"][:, [names.index(f"dhat_{a}") for a in "xyz"]])
+    legends = data["/faults/bias"]["SeriesLines:names"][0][1]
+    assert legends[4:] == [f"rotor{i} estimate" for i in range(1, 5)]
+    t, v = _series(data, "/faults/bias")
+    t_ns = np.round(tr["t"] * 1e9).astype(np.int64)
+    assert np.array_equal(t, t_ns)  # f̂ is continuous: every sample
+    fhat = tr["obs_telemetry"][:, [names.index(f"fhat_{i}") for i in range(1, 5)]]
+    assert np.array_equal(v[:, 4:], fhat) and np.abs(fhat).max() > 0.0

@@ -137,9 +137,21 @@ def scalar_entities(res: FlightResult) -> dict[str, list[Series]]:
     out["faults/bias"] = [
         ("fault_bias", i, f"{n} bias", _darker(hue[i])) for i, n in enumerate(names)
     ]
+    # an observer that estimates biases and an external force (the joint diagnoser) reports
+    # them in its telemetry: f̂ beside the bias truth, d̂/m as a plot of its own
+    onames = [str(x) for x in tr["obs_telemetry_names"]] if "obs_telemetry_names" in tr else []
+    if has_bank and all(f"fhat_{i + 1}" in onames for i in range(len(names))):
+        out["faults/bias"] += [
+            ("obs_telemetry", onames.index(f"fhat_{i + 1}"), f"{n} estimate", hue[i])
+            for i, n in enumerate(names)
+        ]
     if has_bank:
         out["faults/class"] = [
             ("fault_class", i, f"{n} class", hue[i]) for i, n in enumerate(names)
+        ]
+    if has_bank and all(f"dhat_{a}" in onames for a in xyz):
+        out["diagnosis/external_accel"] = [
+            ("obs_telemetry", onames.index(f"dhat_{a}"), f"d̂ {a}", _AXIS_RGB[a]) for a in xyz
         ]
     return out
 
@@ -230,16 +242,20 @@ def default_blueprint(res: FlightResult, *, video: bool = False) -> rrb.Blueprin
             *[rrb.TimeSeriesView(origin=f"actuators/{n}", name=f"{n} (N, N·m)") for n in names],
             grid_columns=2,
         )
-    right = rrb.Vertical(
+    views = [
         actuators,
         rrb.TimeSeriesView(origin="faults/gain", name="Effectiveness: truth vs estimate"),
         rrb.TimeSeriesView(
             origin="faults",
             contents=["faults/bias", "faults/class"],
-            name="Bias (truth) and diagnosed class",
+            name="Bias (truth, estimate) and diagnosed class",
         ),
-        row_shares=[2, 1, 1],
-    )
+    ]
+    onames = res.trace.get("obs_telemetry_names", [])
+    if {"dhat_x", "dhat_y", "dhat_z"} <= {str(x) for x in onames}:
+        views.append(rrb.TimeSeriesView(origin="diagnosis/external_accel",
+                                        name="External acceleration estimate (m/s²)"))
+    right = rrb.Vertical(*views, row_shares=[2, *([1] * (len(views) - 1))])
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(*left, row_shares=shares),

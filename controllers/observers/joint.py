@@ -175,8 +175,8 @@ class JointGains:
         prediction and none to a body-fixed bias', so the filter drifts towards the bias (in
         an open-loop replay of seed 000's helix, 0.002 rad of attitude noise moved 1.2 of the
         4.8 m/s² push estimate into the rotors' biases, 0.004 rad 2.7; a constant 0.002 rad
-        offset moved nothing). 0.05 s cuts that noise ≈ 6× (the gyro's own noise, integrated
-        over τ, stays below 1e-4 rad).
+        offset moved nothing). 0.05 s at 1 kHz cuts that noise ≈ 10× (gain α = dt / (τ + dt),
+        σ √(α / (2 − α))); the gyro's own noise, integrated over τ, stays below 1e-4 rad.
     report_accel : bool
         Put the external force estimate divided by the mass (world axes, m/s²) into
         ``Diagnosis.est_accel``, which a controller in ``estimated`` mode compensates where its
@@ -553,7 +553,7 @@ def _filter(P, S, nu, meas):
     # P⁻ = F P Fᵀ + Q. F is the identity below its first three rows (the parameters and d are
     # random walks), so only those rows and columns change: T1[:3] = F[:3] P, then
     # P⁻[:3, 3:] = T1[:3, 3:], P⁻[:3, :3] = T1[:3] F[:3]ᵀ; P⁻[3:, 3:] = P[3:, 3:].
-    # Speed (here and below, measured in a tight loop on the hex: 2.5 → 1.9 µs per step): P is
+    # Speed (here and below; `scripts/joint_diagnosis.py --speed` times the step): P is
     # exactly symmetric (every write is mirrored), so its rows serve as columns and every
     # product reads contiguous rows; the products of F P and P Hᵀ keep three independent sums
     # in registers (the three rows of F, of H's accelerometer block) instead of re-reading

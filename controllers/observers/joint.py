@@ -72,8 +72,8 @@ function. The filter reads only ``meas`` (gyro, accelerometer; velocity and atti
 for the drag model) and the commands it was given; it never sees the fault truth.
 
 Diagnosis output ``diag_out`` (``uav_mj.control.layout.diag_n(nu)`` = ``3 nu + 4``):
-``[est_gain (nu), class (nu), isolated, est_bias (nu), est_accel (3)]`` (``DIAG_BIAS``,
-``DIAG_ACCEL``: the compiled path reads those blocks). ``est_accel`` is the external force
+``[est_gain (nu), class (nu), isolated, est_bias (nu), est_accel (3)]`` (:func:`diagnosis` reads
+it, for the Python observer and after a compiled flight). ``est_accel`` is the external force
 estimate divided by the nominal mass, world axes: in ``estimated`` mode a controller that
 compensates a known disturbance (seed 000's RGFTSMC, eq. 36's d₁) uses it where the oracle
 hands it the truth.
@@ -106,10 +106,6 @@ from uav_mj.types import (
 )
 
 MIRRORS = "controllers.observers.joint:JointEKF"
-#: diag_out carries est_bias after ``isolated`` and est_accel after it (uav_mj/fastpath/ reads
-#: them).
-DIAG_BIAS = True
-DIAG_ACCEL = True
 
 NX_MAX = 6 + 2 * NU_MAX
 EV_REC = 6  # t, rotor, old, new, β̂, f̂

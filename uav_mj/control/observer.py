@@ -15,9 +15,9 @@ A compiled observer (a ``kernel`` module with ``pack`` and ``step``, as
 ``diag_out`` of :func:`uav_mj.control.layout.diag_n` floats: ``[est_gain (nu), fault_class (nu),
 isolated, est_bias (nu), est_accel (3)]``. An observer without bias or acceleration estimates
 leaves those blocks at zero (the buffer starts zeroed), so the allocator and, in ``estimated``
-mode, the controller (``aux[A_EST_ACCEL]``) get zeros; ``DIAG_BIAS = True`` /
-``DIAG_ACCEL = True`` in the module make the :class:`~uav_mj.types.Diagnosis` read back after a
-compiled flight carry them (else ``None``, as the Python observer reports).
+mode, the controller (``aux[A_EST_ACCEL]``) get zeros. After a compiled flight the module's
+``diagnosis(P, diag_out)`` (the one its Python observer returns) turns the buffer into a
+:class:`~uav_mj.types.Diagnosis`; without one, only est_gain, fault_class and isolated are read.
 """
 
 from __future__ import annotations

@@ -404,18 +404,18 @@ class CompiledFlight:
         else:
             sim.controller.desired_rpy[:] = self.out[lay.O_RPY:lay.O_RPY + 3]
         if self.ist[I_HAS_DIAG]:
-            from uav_mj.types import Diagnosis
+            # the kernel module's own reading of its output (the one its Python observer
+            # returns), else the blocks every observer writes
+            read = getattr(self.obs_mod, "diagnosis", None)
+            if read is not None:
+                sim._diag = read(self.oP, self.diag)
+            else:
+                from uav_mj.types import Diagnosis
 
-            nu = self.nu
-            sim._diag = Diagnosis(
-                est_gain=self.diag[:nu].copy(),
-                fault_class=self.diag[nu:2 * nu].astype(int),
-                isolated=int(self.diag[2 * nu]),
-                est_bias=(self.diag[2 * nu + 1:3 * nu + 1].copy()
-                          if getattr(self.obs_mod, "DIAG_BIAS", False) else None),
-                est_accel=(self.diag[3 * nu + 1:3 * nu + 4].copy()
-                           if getattr(self.obs_mod, "DIAG_ACCEL", False) else None),
-            )
+                nu = self.nu
+                sim._diag = Diagnosis(est_gain=self.diag[:nu].copy(),
+                                      fault_class=self.diag[nu:2 * nu].astype(int),
+                                      isolated=int(self.diag[2 * nu]))
         if self.obs_mod is not None and hasattr(self.obs_mod, "events_from_state"):
             self.events = self.obs_mod.events_from_state(self.oP, self.oS, sim.observer)
         if self.obs_mod is not None and hasattr(self.obs_mod, "unpack"):

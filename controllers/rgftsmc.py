@@ -258,7 +258,10 @@ class RGFTSMC(CascadeBase):
     * ``"estimated"``: as ``"bounds"``, and, when ``diag`` is given on the wrench airframe,
       ``ρ̂_j = 1 − diag.est_gain_j``. Rotor airframe: ρ = 0 (allocation handles ρ̂). Both: d1 is
       ``diag.est_accel`` z (an observer's external acceleration estimate, zero from one without
-      it), compensated as eq. 36 does the oracle's true d1; the robust z term stays.
+      it), compensated as eq. 36 does the oracle's true d1; the robust z term stays, with
+      ``ctx.bounds`` then the bounds on the estimate's error (the simulation scales what the
+      observer estimates by ``controller.residual_bounds``:
+      :func:`uav_mj.simulation.controller_bounds`).
     * ``"none"``: ``ρ = 0``, ``F = D = 0``.
 
     ρ is clipped to ``[0, rho_max]`` before the 1/(1 − ρ) division (:func:`_faults`). After a

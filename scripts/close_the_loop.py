@@ -35,6 +35,7 @@ import math
 import os
 import sys
 import time
+import tomllib
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -67,16 +68,33 @@ MODES = ("oracle", "bounds", "estimated", "joint")
 OBSERVER = {"estimated": "ekf_bank", "joint": "joint_ekf"}
 #: Bank settings of the closed-loop runs (the seed 001 scenarios' rate; R from the sensors).
 BANK = ("observer.enabled=true", "observer.rate_hz=1000.0")
+
+
+def sensor_overrides(path: Path, sensors: Sequence[str]) -> tuple[str, ...]:
+    """``--set`` overrides that give a flight the ``[sensors.NAME]`` tables of ``path``."""
+    with path.open("rb") as fh:
+        tables = tomllib.load(fh).get("sensors", {})
+    return tuple(f"sensors.{n}.{k}={v!r}" for n in sensors for k, v in tables.get(n, {}).items())
+
+
 #: scenarios/s000_fault_noisy.toml's sensors (Pixhawk MPU-6000-class IMU, 100 Hz motion capture)
-NOISE = ("sensors.gyro.noise_std=0.003", "sensors.accelerometer.noise_std=0.03",
-         "sensors.attitude.noise_std=0.002", "sensors.position.noise_std=0.001",
-         "sensors.position.rate_hz=100.0", "sensors.velocity.noise_std=0.005",
-         "sensors.velocity.rate_hz=100.0")
+NOISY = REPO / "scenarios" / "s000_fault_noisy.toml"
+IMU = ("gyro", "accelerometer", "attitude")
+MOCAP = ("position", "velocity")
+NOISE = sensor_overrides(NOISY, IMU + MOCAP)
 QUAD_SETS: dict[str, tuple[str, tuple[str, ...]]] = {
     "s000": ("seed 000 scenario as written (4 rotors −36 %, biases, disturbances)", ()),
     "s000_noisy": ("seed 000 scenario as written, with the sensor noise of "
                    "scenarios/s000_fault_noisy.toml", NOISE),
+    "s000_posvel": ("seed 000 scenario as written, with only the position and velocity noise of "
+                    "scenarios/s000_fault_noisy.toml", sensor_overrides(NOISY, MOCAP)),
+    "s000_imu": ("seed 000 scenario as written, with only the gyro, accelerometer and attitude "
+                 "noise of scenarios/s000_fault_noisy.toml", sensor_overrides(NOISY, IMU)),
     "s000_nodist": ("same faults, no disturbances", ("disturbances=[]",)),
+    "push": ("no fault, a 2 m/s² world-vertical push at 12 s (a false alarm test: a sudden push "
+             "looks like a common rotor bias until the tilt tells them apart)",
+             ("faults=[]", 'disturbances=[{kind="accel", axis="z", profile={kind="step", '
+              't0=12.0, value=2.0}}]')),
     "rotor1": ("rotor 1 −48 % only (seed 000's ρ1), no biases, no disturbances",
                ('faults=[{actuator="rotor1", type="loss", '
                 'profile={kind="step", t0=12.0, value=0.48}}]', "disturbances=[]")),
@@ -123,20 +141,20 @@ def fly(path: Path, overrides: Sequence[str], duration: float | None = None) -> 
     res = sim.run()
     m = compute_metrics(res)
     return {"res": res, "metrics": m, "ctrl_events": list(getattr(sim.controller, "events", [])),
-            "rest_height": rest_height(sim.model), "floor_z": sc.arena.floor_z}
+            "rest_height": rest_height(sim.model), "floor_z": sc.arena.floor_z, "sim": sim}
 
 
-def quad_row(job: tuple[str, str, float | None, str | None]) -> dict[str, Any]:
+def quad_row(job: tuple[str, str, float | None, str | None, tuple[str, ...]]) -> dict[str, Any]:
     """One quad flight (worker): fault set × knowledge mode (× controller, None: the
-    scenario's)."""
-    key, mode, duration, ctrl = job
+    scenario's), then ``extra`` overrides (``--set``)."""
+    key, mode, duration, ctrl, extra = job
     know = "estimated" if mode in OBSERVER else mode
     over = (*QUAD_SETS[key][1], f"controller.knowledge={know}")
     if ctrl is not None:
         over = (*over, f"controller.name={ctrl}", "controller.gains={}")
     if mode in OBSERVER:
         over = (*over, *BANK, f'observer.name="{OBSERVER[mode]}"', "observer.gains={}")
-    r = fly(QUAD, over, duration)
+    r = fly(QUAD, (*over, *extra), duration)
     res, m = r["res"], r["metrics"]
     tr = res.trace
     t = tr["t"]
@@ -150,8 +168,16 @@ def quad_row(job: tuple[str, str, float | None, str | None]) -> dict[str, Any]:
         "duration_s": float(t[-1]),
         "rmse_pre_m": float(np.sqrt(np.mean(err[pre] ** 2))),
         "rmse_after_m": float(np.sqrt(np.mean(err[after] ** 2))),
+        "rmse_after_xyz_m": np.sqrt(np.mean((tr["pos_w"] - tr["ref_pos_w"])[after] ** 2,
+                                            axis=0)).tolist(),
         "peak_after_m": float(err[after].max()),
         "recovery_s": convergence_time(t, err, RECOVERY_BAND, t_from=T_FAULT_QUAD),
+        # the robust z term's chatter under noise: the thrust command's spread, and how often a
+        # rotor command sits at its limit
+        "thrust_cmd_sd": float(tr["wrench_cmd"][after, 0].std()),
+        "saturated_share": float(np.mean(
+            ((tr["thrust_cmd"][after] <= r["sim"].params.ctrl_min + 1e-9)
+             | (tr["thrust_cmd"][after] >= r["sim"].params.ctrl_max - 1e-9)).any(axis=1))),
         "crashed": m["crashed"],
         "wall_s": res.wall_s,
         "t": t[::20].tolist(),
@@ -161,13 +187,42 @@ def quad_row(job: tuple[str, str, float | None, str | None]) -> dict[str, Any]:
         faults = m["faults"]
         row.update(
             false_alarm_count=m["false_alarm_count"],
+            false_alarm_time_s=m["false_alarm_time_s"],
             detections={f"{f['actuator']} {f['type']}": f["detection_time_s"] for f in faults},
             missed=sum(bool(f.get("missed_detection")) for f in faults),
             beta_error_max=max((f["beta_error"] for f in faults), default=math.nan),
             events=[(float(a), b) for a, b in res.events][:12],
             final_est_gain=tr["est_gain"][-1].tolist(),
             R=[m.get("observer_r_omega"), m.get("observer_r_acc")],
+            # the bounds the robust z term was given (controller.residual_bounds applied)
+            robust_z=[r["sim"].controller.ctx.bounds.F[0], r["sim"].controller.ctx.bounds.D[0]],
         )
+        names = list(tr["obs_telemetry_names"])
+        if "dhat_z" in names:
+            # the estimate's error, what controller.residual_bounds must cover: from 0.5 s after
+            # the fault (the estimate's convergence) to the end
+            settled = t >= T_FAULT_QUAD + 0.5
+            ot = tr["obs_telemetry"]
+            nu = tr["fault_bias"].shape[1]
+            ghat = ot[:, [names.index(f"ghat_{k + 1}") for k in range(nu)]]
+            fhat = ot[:, [names.index(f"fhat_{k + 1}") for k in range(nu)]]
+            # the rotors' lagged thrust T from the truth (force = g T + f), and the vertical
+            # acceleration the diagnosis leaves unexplained: (Σ(gT + f) − Σ(ĝT + f̂))/m + d − d̂
+            # (body-z thrust and world-z push added: the craft flies within 10° of level)
+            g, f, force = tr["fault_gain"], tr["fault_bias"], tr["actuator_force"]
+            T = (force - f) / g
+            d_z = np.array([r["sim"].env.disturbance(ti)[0] for ti in t])
+            mass = r["sim"].params.mass
+            resid = ((force - ghat * T - fhat).sum(axis=1) / mass
+                     + d_z - ot[:, names.index("dhat_z")])
+            row.update(
+                dz_error_max=float(np.abs(ot[settled, names.index("dhat_z")]
+                                          - d_z[settled]).max()),
+                fsum_error_max=float(np.abs(fhat[settled].sum(axis=1)
+                                            - f[settled].sum(axis=1)).max()),
+                z_residual_max=float(np.abs(resid[settled]).max()),
+                z_residual_p99=float(np.percentile(np.abs(resid[settled]), 99)),
+            )
     return row
 
 
@@ -247,16 +302,19 @@ def _quad_md(quad: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
          f"Recovery: error ≤ {RECOVERY_BAND * 100:g} cm for good (— : never). Share recovered = "
          "(RMSE_bounds − RMSE_mode) / (RMSE_bounds − RMSE_oracle) after the fault.", "",
          "| fault set | controller | mode | RMSE before (m) | RMSE after (m) | peak after (m) "
-         "| recovery (s) | share of the oracle's gain recovered |",
-         "|---|---|---|---|---|---|---|---|"]
+         "| x / y / z after (mm) | recovery (s) | thrust command sd after (N) "
+         "| a rotor at its limit | share of the oracle's gain recovered |",
+         "|---|---|---|---|---|---|---|---|---|---|---|"]
     for key, rows in quad.items():
         label, _ = _group(key)
         for mode in MODES:
             r = rows[mode]
             share = recovered_share(rows, mode) if mode in OBSERVER else math.nan
             L.append(f"| {label} | {r['controller']} | {mode} | {r['rmse_pre_m']:.4f} "
-                     f"| {r['rmse_after_m']:.4f} | {r['peak_after_m']:.3f} "
-                     f"| {cell(r['recovery_s'], 2)} | "
+                     f"| {r['rmse_after_m']:.4f} | {r['peak_after_m']:.3f} | "
+                     + " / ".join(f"{1e3 * v:.1f}" for v in r["rmse_after_xyz_m"])
+                     + f" | {cell(r['recovery_s'], 2)} | {r['thrust_cmd_sd']:.2f} "
+                       f"| {100 * r['saturated_share']:.0f} % | "
                      + (f"{0.0 if abs(share) < 0.5 else share:.0f} %"
                         if math.isfinite(share) else "")
                      + " |")
@@ -269,8 +327,16 @@ def _quad_md(quad: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
             ev = "; ".join(f"{t:.3f} s {s}" for t, s in e["events"]) or "none"
             L.append(f"* {label}, {e['controller']}, {mode} ({OBSERVER[mode]}): events {ev}; "
                      f"detection after onset {det or '—'}; missed {e['missed']}; "
-                     f"false alarms {e['false_alarm_count']}; final ĝ "
-                     + "[" + ", ".join(f"{g:.3f}" for g in e["final_est_gain"]) + "]")
+                     f"false alarms {e['false_alarm_count']} "
+                     f"({e['false_alarm_time_s']:.2f} rotor·s); final ĝ "
+                     + "[" + ", ".join(f"{g:.3f}" for g in e["final_est_gain"]) + "]"
+                     + f"; robust z term bounds F = {e['robust_z'][0]:.3g} N, "
+                       f"D = {e['robust_z'][1]:.3g} m/s²"
+                     + (f"; from 0.5 s after the fault max |d̂_z − d_z| "
+                        f"{e['dz_error_max']:.2f} m/s², max |Σf̂ − Σf| {e['fsum_error_max']:.2f} N"
+                        f", vertical acceleration unexplained max {e['z_residual_max']:.2f} "
+                        f"(p99 {e['z_residual_p99']:.2f}) m/s²"
+                        if "dz_error_max" in e else ""))
     return [*L, ""]
 
 
@@ -366,8 +432,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--controllers", nargs="*", default=None,
                     help="quad: fly these wrench controllers (registry names, default gains) "
                          "instead of the scenario's rgftsmc")
+    ap.add_argument("--set", action="append", default=[], metavar="[MODE:]KEY=VALUE",
+                    help="quad: a scenario override after the script's own, for every flight or "
+                         "only MODE's (one of " + ", ".join(MODES) + "), e.g. "
+                         "joint:observer.gains.report_accel=false; repeatable")
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     a = ap.parse_args(argv)
+    extra: dict[str, list[str]] = {m: [] for m in MODES}
+    for s in a.set:
+        head, sep, rest = s.partition(":")
+        if sep and head in MODES and "=" not in head:
+            extra[head].append(rest)
+        elif sep and "=" not in head:
+            ap.error(f"--set {s!r}: {head!r} is not a mode (expected one of {', '.join(MODES)})")
+        else:
+            for m in MODES:
+                extra[m].append(s)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     sets = a.sets if a.sets is not None else (["rotor1"] if a.quick else list(QUAD_SETS))
@@ -375,7 +455,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     hdur = 6.0 if a.quick else 8.0
     hcases = ["pid", "bsmc_damped"] if a.quick else list(HEX_CASES)
     ctrls: list[str | None] = list(a.controllers) if a.controllers else [None]
-    qjobs = [(k, mode, qdur, c) for k in sets for c in ctrls for mode in MODES]
+    qjobs = [(k, mode, qdur, c, tuple(extra[mode])) for k in sets for c in ctrls for mode in MODES]
     hjobs = [(k, hdur) for k in hcases]
     t_wall = time.perf_counter()
     print(f"close_the_loop: {len(qjobs)} quad + {len(hjobs)} hex flights → {out}")
@@ -391,6 +471,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         key = r["set"] if not a.controllers else f"{r['set']}|{r['controller']}"
         quad.setdefault(key, {})[r["mode"]] = r
     note = "--quick" if a.quick else "full run"
+    if a.set:
+        note += ", " + " ".join(f"--set {s}" for s in a.set)
     write_md(quad, hexr, out / "closed_loop.md", note)
     summary = {"quad": {k: {m: {kk: vv for kk, vv in v.items() if kk not in ("t", "err")}
                             for m, v in rows.items()}

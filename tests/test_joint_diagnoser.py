@@ -142,12 +142,14 @@ def test_bad_gain_is_a_config_error():
 def test_world_push_reported_as_external_acceleration(repo):
     # a 2 m/s² world-vertical push on the quad flying seed 000's helix (tilted, so a world
     # force and a common rotor bias can be told apart): est_accel carries it, the rotors end
-    # healthy, and the two callbacks agree bit for bit
+    # healthy, and the two callbacks agree bit for bit. At the step the push looks like a
+    # common rotor bias (flagged "bias" for 2.6 s with the scenario's residual_bounds = 0.5);
+    # the tilt moves it into the external force, within 20 % 13 s after the step
     over = ("faults=[]", 'disturbances=[{kind="accel", axis="z", profile={kind="step", '
             't0=3.0, value=2.0}}]', "controller.knowledge=estimated")
     got = {}
     for backend in ("compiled", "python"):
-        sim, res, _ = fly(repo, "s000_quad.toml", 8.0, *over, backend=backend)
+        sim, res, _ = fly(repo, "s000_quad.toml", 16.0, *over, backend=backend)
         d = sim._diag
         assert d.est_accel is not None
         got[backend] = d.est_accel.copy()
@@ -163,21 +165,74 @@ def test_world_push_reported_as_external_acceleration(repo):
     assert np.array_equal(got["compiled"], got["python"])
 
 
-def test_estimated_mode_closes_most_of_the_oracle_gap_on_seed_000(repo):
+def _noisy_sensors(repo) -> list[str]:
+    """Overrides giving a flight scenarios/s000_fault_noisy.toml's sensors."""
+    import tomllib
+
+    with (repo / "scenarios" / "s000_fault_noisy.toml").open("rb") as fh:
+        tables = tomllib.load(fh)["sensors"]
+    return [f"sensors.{n}.{k}={v!r}" for n, t in tables.items() for k, v in t.items()]
+
+
+def _s000_rmse(repo, mode: str, *over: str) -> tuple[float, np.ndarray]:
+    """RMSE of the position error after seed 000's fault (12 s), and the thrust commands."""
+    sc = load_scenario(repo / "scenarios" / "s000_quad.toml",
+                       [f"controller.knowledge={mode}", *(JOINT if mode == "estimated" else ()),
+                        *over])
+    res = Simulation(sc).run()
+    t = res.trace["t"]
+    e = np.linalg.norm(res.trace["pos_w"] - res.trace["ref_pos_w"], axis=1)[t >= 12.0]
+    return float(np.sqrt(np.mean(e ** 2))), res.trace["wrench_cmd"][t >= 12.0, 0]
+
+
+@pytest.mark.parametrize("noisy", [False, True], ids=["as_written", "sensor_noise"])
+def test_estimated_mode_closes_most_of_the_oracle_gap_on_seed_000(repo, noisy):
     # seed 000's all-channel fault set as written (every rotor −36 %, thrust and torque biases,
-    # the paper's disturbances d1 … d4): RGFTSMC with the joint diagnoser's ĝ, f̂ and external
-    # acceleration recovers ≥ 80 % of the oracle's improvement over the bounds alone
-    rmse = {}
-    for mode in ("oracle", "bounds", "estimated"):
-        over = [f"controller.knowledge={mode}"]
-        sc = load_scenario(repo / "scenarios" / "s000_quad.toml",
-                           [*over, *(JOINT if mode == "estimated" else ())])
-        res = Simulation(sc).run()
-        t = res.trace["t"]
-        e = np.linalg.norm(res.trace["pos_w"] - res.trace["ref_pos_w"], axis=1)[t >= 12.0]
-        rmse[mode] = float(np.sqrt(np.mean(e ** 2)))
+    # the paper's disturbances d1 … d4), noise-free and with s000_fault_noisy.toml's sensors:
+    # RGFTSMC with the joint diagnoser's ĝ, f̂ and external acceleration, its robust terms
+    # bounding the estimate's error (residual_bounds = 0.3), recovers ≥ 80 % of the oracle's
+    # improvement over the bounds alone
+    noise = _noisy_sensors(repo) if noisy else []
+    rmse = {mode: _s000_rmse(repo, mode, *noise)[0]
+            for mode in ("oracle", "bounds", "estimated")}
     share = (rmse["bounds"] - rmse["estimated"]) / (rmse["bounds"] - rmse["oracle"])
     assert share >= 0.8, rmse
+    if noisy:
+        # the full Assumption 2 bound on top of the estimate: its switching term chatters with
+        # the velocity noise, the thrust command spreads over ±2 N, the rotors saturate and the
+        # horizontal tracking doubles (the share falls below half)
+        full, thrust = _s000_rmse(repo, "estimated", *noise, "controller.residual_bounds=1.0")
+        assert (rmse["bounds"] - full) / (rmse["bounds"] - rmse["oracle"]) < 0.5, (full, rmse)
+        assert thrust.std() > 1.0
+
+
+def test_robust_bounds_shrink_only_for_what_the_observer_estimates(repo):
+    # controller.residual_bounds scales bounds_F when the observer estimates the rotor biases,
+    # bounds_D on z when it estimates the external acceleration; never the torque disturbances,
+    # never for the seed 001 bank (it estimates neither), never outside estimated mode
+    from uav_mj.simulation import build_laws
+
+    path = repo / "scenarios" / "s000_quad.toml"
+    bf, bd = (1.25, 0.000184, 0.00384, 0.00312), (5.0, 0.5, 2.0, 1.5)
+
+    def bounds(*over: str):
+        sc = load_scenario(path, ["controller.residual_bounds=0.25", *over])
+        sim = Simulation(sc)
+        return sim.controller.ctx.bounds, build_laws(sc, sim.params).controller.ctx.bounds
+
+    def check(flights, want_f, want_d):
+        for got in flights:  # the flight's controller, and build_laws' alone
+            got_f, got_d = got.F, got.D
+            assert got_f == pytest.approx(want_f) and got_d == pytest.approx(want_d)
+
+    scaled = [0.25 * v for v in bf]
+    check(bounds("controller.knowledge=estimated", *JOINT), scaled, (1.25, *bd[1:]))
+    check(bounds("controller.knowledge=estimated", *JOINT, "observer.gains.report_accel=false"),
+          scaled, bd)
+    # the seed 001 bank
+    check(bounds("controller.knowledge=estimated", "observer.enabled=true",
+                 "observer.rate_hz=1000.0"), bf, bd)
+    check(bounds("controller.knowledge=bounds", *JOINT), bf, bd)
 
 
 def test_report_force_and_report_accel_exclusive():
@@ -195,7 +250,10 @@ def test_attitude_noise_does_not_move_the_force_into_the_rotors(repo):
 
     from uav_mj.control import layout as lay
 
-    sim, res, _ = fly(repo, "s000_quad.toml", 16.0, "controller.knowledge=estimated")
+    # the measurements of a flight with the full robust bounds: its livelier thrust separates
+    # the push from the rotors' biases sooner (d̂₁ 4.8 at 14–16 s; 4.5 with residual_bounds 0.5)
+    sim, res, _ = fly(repo, "s000_quad.toml", 16.0, "controller.knowledge=estimated",
+                      "controller.residual_bounds=1.0")
     tr = res.trace
     n = len(tr["t"]) - 1
     meas = np.zeros((n, lay.MEAS_N))

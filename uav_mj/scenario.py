@@ -81,6 +81,10 @@ class ControllerSpec:
     #: Seed 000 Assumption 2 bounds per channel [z, roll, pitch, yaw]: |f| ≤ F, |d| ≤ D.
     bounds_F: Vec4 = field(default=(0.0, 0.0, 0.0, 0.0), metadata=rng(ge=0))
     bounds_D: Vec4 = field(default=(0.0, 0.0, 0.0, 0.0), metadata=rng(ge=0))
+    #: knowledge = "estimated": the share of bounds_F / bounds_D the robust terms keep for what
+    #: the observer estimates (its ``estimates``: rotor biases → F, external acceleration → D on
+    #: z), i.e. the bound on the estimate's error |f − f̂|, |d − d̂|; 1: trust it for nothing.
+    residual_bounds: float = field(default=1.0, metadata=rng(ge=0, le=1))
     gains: dict[str, Any] = field(default_factory=dict)
 
 

@@ -157,14 +157,7 @@ def build_laws(
     cls = controller_class(sc.controller.name)
     gains = parse(cls.Gains, sc.controller.gains, source=src, prefix="controller.gains")
     knowledge = sc.controller.knowledge
-    ctx = ControllerContext(
-        params=params,
-        dt=ctrl_div * dt,
-        knowledge=knowledge,
-        bounds=FaultBounds(F=sc.controller.bounds_F, D=sc.controller.bounds_D),
-        oracle=oracle if knowledge == "oracle" else None,
-    )
-    laws = Laws(controller=cls(ctx, gains), ctrl_div=ctrl_div)
+    laws = Laws(controller=None, ctrl_div=ctrl_div)  # the controller last: it gets the bounds
     if sc.observer.enabled:
         if params.kind != "rotor":
             raise ConfigError(
@@ -179,7 +172,39 @@ def build_laws(
         og = _observer_noise_from_sensors(og, sc, laws.obs_div * dt)
         laws.observer_gains = to_dict(og)
         laws.observer = ocls(params, og, laws.obs_div * dt)
+    ctx = ControllerContext(
+        params=params,
+        dt=ctrl_div * dt,
+        knowledge=knowledge,
+        bounds=controller_bounds(sc, laws.observer),
+        oracle=oracle if knowledge == "oracle" else None,
+    )
+    laws.controller = cls(ctx, gains)
     return laws
+
+
+def controller_bounds(sc: Scenario, observer: object | None) -> FaultBounds:
+    """The Assumption 2 bounds the controller's robust terms use.
+
+    ``bounds_F`` / ``bounds_D`` as written, except with ``knowledge = "estimated"``: there the
+    diagnosis compensates what its observer estimates (``observer.estimates``, empty when
+    absent: the seed 001 bank), so the robust term need only bound the estimate's error, as in
+    disturbance-observer-based sliding-mode control (Chen, Yang, Guo, Li, "Disturbance-observer-
+    based control and related methods — an overview", IEEE Trans. Industrial Electronics 63(2),
+    2016): F × ``residual_bounds`` when it estimates the rotor biases ("bias"), D on z ×
+    ``residual_bounds`` when it estimates the external acceleration ("accel"). Nothing estimates
+    the torque disturbances, so D on roll, pitch and yaw stays.
+    """
+    c = sc.controller
+    F, D = tuple(c.bounds_F), tuple(c.bounds_D)
+    if c.knowledge == "estimated" and observer is not None:
+        est = frozenset(getattr(observer, "estimates", ()))
+        r = c.residual_bounds
+        if "bias" in est:
+            F = tuple(r * v for v in F)
+        if "accel" in est:
+            D = (r * D[0], *D[1:])
+    return FaultBounds(F=F, D=D)
 
 
 def _rest_height(model: mujoco.MjModel, body: int) -> float:

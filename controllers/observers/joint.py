@@ -929,6 +929,9 @@ class JointEKF:
         self.gains = gains if gains is not None else JointGains()
         self.dt = float(dt)
         self.nu = int(np.asarray(params.B6).shape[1])
+        #: what the diagnosis gives a controller in estimated mode (its robust terms need then
+        #: only bound the estimate's error: ``controller.residual_bounds``)
+        self.estimates = frozenset({"bias"} | ({"accel"} if self.gains.report_accel else set()))
         self.kernel_P, self._S0 = pack(self)
         self.kernel_S = self._S0.copy()
         nu = self.nu

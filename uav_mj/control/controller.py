@@ -71,7 +71,9 @@ class ControllerContext:
         ``oracle``, as seed 000 assumes), ``bounds`` (only ``bounds.F``, ``bounds.D``; ρ taken as
         0) or ``estimated`` (ρ̂ from the observer bank through ``diag``).
     bounds : FaultBounds
-        Known bias/disturbance bounds (seed 000 Assumption 2).
+        Known bias/disturbance bounds (seed 000 Assumption 2); with ``knowledge =
+        "estimated"``, the bounds on what the diagnosis leaves unknown
+        (:func:`uav_mj.simulation.controller_bounds`).
     oracle : FaultOracle or None
         Only set when ``knowledge == "oracle"``.
     """

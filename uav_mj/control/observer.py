@@ -18,6 +18,12 @@ leaves those blocks at zero (the buffer starts zeroed), so the allocator and, in
 mode, the controller (``aux[A_EST_ACCEL]``) get zeros. After a compiled flight the module's
 ``diagnosis(P, diag_out)`` (the one its Python observer returns) turns the buffer into a
 :class:`~uav_mj.types.Diagnosis`; without one, only est_gain, fault_class and isolated are read.
+
+An observer may declare ``estimates``, a set of ``"bias"`` (its ``est_bias`` is the rotors'
+additive bias, which the allocator removes) and ``"accel"`` (its ``est_accel``, which a
+controller in ``estimated`` mode compensates): the controller's robust terms then need only bound
+the estimate's error (``controller.residual_bounds``, :func:`uav_mj.simulation.controller_bounds`).
+Without it, the observer is taken to estimate neither (the seed 001 bank).
 """
 
 from __future__ import annotations

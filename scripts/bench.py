@@ -273,6 +273,8 @@ def main(argv: list[str] | None = None) -> int:
         action="append",
         help="run only these sections (repeatable)",
     )
+    ap.add_argument("--rounds", type=int, default=7,
+                    help="recording: rounds of without/with the recording (default 7)")
     ap.add_argument("--rotorpy", action="store_true", help="also fly RotorPy's SE3 hover")
     ap.add_argument("--gym", action="store_true", help="also time the Gymnasium environment")
     ap.add_argument(
@@ -344,11 +346,11 @@ def main(argv: list[str] | None = None) -> int:
         # alternating so that both see the same load, best of N. Beside it the extra CPU time
         # of the process (Rerun's threads included): on a shared machine the wall time swings
         # with the load, the CPU time much less.
-        n_rec = 3 if a.quick else 7
+        n_rec = 3 if a.quick else a.rounds
         print(f"\n| 20 s compiled flight (best of {n_rec}) | flight wall s | fly, no rrd s "
               "| fly + rrd s | extra wall s | extra wall / flight wall | extra CPU s "
-              "| extra CPU / flight CPU |")
-        print("|---|---:|---:|---:|---:|---:|---:|---:|")
+              "| extra CPU / flight CPU | median of the paired rounds' extra wall / flight wall |")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
         rec_cases = [
             ("pixhawk_quad · pid · S002 step + faults", REPO / "scenarios/quad_fault_demo.toml"),
             ("tilted_hex · bsmc + EKF bank · S001", REPO / "scenarios/s001_flight.toml"),
@@ -385,9 +387,14 @@ def main(argv: list[str] | None = None) -> int:
                     c0 = time.process_time()
                     sim.run()
                     fl_c = min(fl_c, time.process_time() - c0)
+                # each round flies without, then with: the median of their differences shows
+                # what a typical run costs, the best-of the floor the load allows
+                paired = float(np.median([w1 - w0 for (_, w0, _), (_, w1, _)
+                                          in zip(got[False], got[True], strict=True)]))
                 print(f"| {label} | {flight:.3f} | {off_w:.3f} | {on_w:.3f} "
                       f"| {on_w - off_w:.3f} | {100 * (on_w - off_w) / flight:.0f} % "
-                      f"| {on_c - off_c:.3f} | {100 * (on_c - off_c) / fl_c:.0f} % |")
+                      f"| {on_c - off_c:.3f} | {100 * (on_c - off_c) / fl_c:.0f} % "
+                      f"| {100 * paired / flight:.0f} % |")
     if "render" in sections:
         try:
             from uav_mj.render import benchmark_fps

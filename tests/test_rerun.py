@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 from collections import defaultdict
@@ -335,18 +336,53 @@ def test_no_rrd_when_disabled(tmp_path):
     assert (tmp_path / "trace.npz").exists() and not (tmp_path / "flight.rrd").exists()
 
 
-def test_failed_recording_keeps_the_run_folder_and_raises(tmp_path, monkeypatch):
+@pytest.mark.parametrize("part", ["__init__", "finish"])
+def test_failed_recording_keeps_the_run_folder_and_raises(tmp_path, monkeypatch, part):
+    # the recording fails while it opens (during the flight) or while it sends the columns
+    # (beside trace.npz): the rest of the run folder is written, then the error is raised
     import uav_mj.rerun_log as rerun_log
 
-    def broken(*args, **kw):
+    real = getattr(rerun_log.Recording, part)
+
+    def broken(self, *args, **kw):
+        if part == "finish":  # half a recording on disk, then the failure
+            real(self, *args, **kw)
         raise RuntimeError("no space for flight.rrd")
 
-    monkeypatch.setattr(rerun_log, "write_rrd", broken)
+    monkeypatch.setattr(rerun_log.Recording, part, broken)
     with pytest.raises(RuntimeError, match="no space"):
         fly_to_folder(make_scenario(sim={"duration_s": 0.1}, **TABLES), tmp_path / "run")
     assert (tmp_path / "run" / "trace.npz").exists()
     assert (tmp_path / "run" / "metrics.json").exists()
     assert not (tmp_path / "run" / "flight.rrd").exists()
+
+
+def test_recording_timings_reach_the_metrics(tmp_path):
+    # the recording is written in a thread beside trace.npz; metrics.json waits for it
+    metrics = fly_to_folder(make_scenario(sim={"duration_s": 0.2}, **TABLES), tmp_path)
+    out = metrics["outputs"]
+    assert out["rrd_bytes"] == (tmp_path / "flight.rrd").stat().st_size > 0
+    assert out["rrd_s"] > 0 and out["rrd_entities"] >= 4
+    on_disk = json.loads((tmp_path / "metrics.json").read_text())
+    assert on_disk["outputs"]["rrd_bytes"] == out["rrd_bytes"]
+
+
+def test_failed_trace_write_waits_for_the_recording(tmp_path, monkeypatch):
+    # a run folder that cannot be written: one line naming --out, and the recording's thread
+    # is joined before the error leaves (nothing goes on writing into the staging folder)
+    import threading
+
+    import uav_mj.outputs as outputs
+    from uav_mj.errors import ConfigError
+
+    def full(*args, **kw):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(outputs, "save_trace", full)
+    with pytest.raises(ConfigError, match="No space left"):
+        fly_to_folder(make_scenario(sim={"duration_s": 0.2}, **TABLES), tmp_path / "run")
+    assert not any(th.name == "uav-mj rrd" for th in threading.enumerate())
+    assert not (tmp_path / "run").exists()
 
 
 def test_diverged_flight_records_up_to_the_divergence(tmp_path):

@@ -21,7 +21,7 @@ import re
 import secrets
 import shutil
 import stat
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -67,17 +67,31 @@ def write_json(path: str | Path, obj: Any, *, indent: int = 1, inf_as_str: bool 
 
 
 def write_run(
-    res: FlightResult, out_dir: str | Path, extra: dict[str, Any] | None = None
+    res: FlightResult,
+    out_dir: str | Path,
+    extra: dict[str, Any] | None = None,
+    *,
+    finish: Callable[[], dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
-    """Write ``scenario.toml``, ``trace.npz``, ``metrics.json`` (and ``model.xml``) into out_dir."""
+    """Write ``scenario.toml``, ``trace.npz``, ``metrics.json`` (and ``model.xml``) into out_dir.
+
+    ``finish``: called after everything but ``metrics.json`` is written (the Rerun recording,
+    written meanwhile in a thread, is joined there); what it returns goes into the metrics
+    beside ``extra``. It is called even when a write fails, before the error propagates.
+    """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    dump_scenario(res.scenario, out / "scenario.toml")
-    save_trace(out / "trace.npz", res.trace)
-    (out / "model.xml").write_text(res.model_xml)
-    metrics = compute_metrics(res)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        dump_scenario(res.scenario, out / "scenario.toml")
+        save_trace(out / "trace.npz", res.trace)
+        (out / "model.xml").write_text(res.model_xml)
+        metrics = compute_metrics(res)
+    finally:
+        late = finish() if finish is not None else None
     if extra:
         metrics.update(extra)
+    if late:
+        metrics.update(late)
     (out / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2) + "\n")
     return metrics
 

@@ -1,4 +1,4 @@
-"""The Rerun recording of a flight (``flight.rrd``), logged in columns after the flight.
+"""The Rerun recording of a flight (``flight.rrd``), logged in columns.
 
 Nothing is logged inside the physics loop: the finished trace (arrays at the control rate, see
 :mod:`uav_mj.trace`) is sent with one ``send_columns`` call per entity. Rerun's cost is mostly
@@ -7,9 +7,9 @@ default blueprint is one entity holding all its series as one multi-instance ``S
 column, and an entity whose series are all piecewise constant (fault truth, the diagnosed
 class) is logged only at the samples on both sides of each change, which reproduces it exactly.
 The vehicle is the airframe's own MJCF geometry, logged once (static) in the vehicle frame and
-moved by one ``Transform3D`` column. It is written after the flight, on the caller's thread:
-docs/outputs.md "Cost" has the numbers, and why a thread (during the flight, or beside
-``trace.npz``) costs more than it saves.
+moved by one ``Transform3D`` column. :class:`Recording` writes it in two parts, which
+:func:`uav_mj.runner.fly_run` runs on a thread of its own: the fixed part during the flight,
+the columns beside ``trace.npz`` (docs/outputs.md "Cost" has the numbers).
 
 Timeline ``sim_time`` (a duration: seconds of simulated time). Entity tree (docs/outputs.md),
 SI units as in ``trace.npz``; ``<act>`` is each actuator's MJCF name (``rotor1`` …)::
@@ -114,7 +114,9 @@ def scalar_entities(res: FlightResult) -> dict[str, list[Series]]:
     ]
     out["rates"] = [("omega_b", k, a, _PQR_RGB[a]) for k, a in enumerate("pqr")]
     tr = res.trace
-    has_bank = bool(len(tr["fault_class"])) and bool((tr["fault_class"] >= 0).any())
+    # an observer flew (its gains are recorded): known before the flight, so the plan of a
+    # recording opened during it (:class:`Recording`) is the plan of the finished one
+    has_bank = res.observer_gains is not None
     names = res.params.actuator_names
     hue = [_hue(i, len(names)) for i in range(len(names))]
     if actuator_root(res) == "rotors":
@@ -491,9 +493,39 @@ def health_state(gain: np.ndarray, bias: np.ndarray) -> np.ndarray:
     return deg.astype(np.int8) + (gain <= 0.0)
 
 
-def _log_vehicle(rec: rr.RecordingStream, res: FlightResult, t: np.ndarray) -> None:
-    """Pose (≤ 200 Hz), the static MJCF geometry, rotor health colours where they change,
-    thrust arrows (≤ 50 Hz)."""
+def _vehicle_static(rec: rr.RecordingStream, res: FlightResult) -> bool:
+    """The static MJCF geometry and the thrust arrows' origins; True when the rotor discs are
+    among the geometry (their colours are temporal, :func:`_vehicle_motion`)."""
+    import rerun as rr
+
+    p = res.params
+    rotors = tuple(p.actuator_names) if p.kind == "rotor" else ()
+    shapes: list[tuple[str, Any]] = []
+    try:
+        shapes = _geometry_archetypes(res.model_xml, rotors) if res.model_xml else []
+    except ValueError as exc:  # a scene whose assets live only in memory: no 3-D vehicle
+        warnings.warn(
+            f"flight.rrd: no vehicle geometry, the flight's model does not compile alone ({exc})",
+            stacklevel=2,
+        )
+    for path, arch in shapes:
+        rec.log(path, arch, static=True, strict=True)
+    if not rotors:
+        return False
+    # the origins (the rotor hubs) do not move in the vehicle frame: static, with the style
+    rec.log(
+        "world/vehicle/thrust",
+        rr.Arrows3D.from_fields(origins=np.asarray(p.rotor_pos_b, dtype=float), radii=0.008,
+                                colors=_packed((250, 180, 0))),
+        static=True,
+        strict=True,
+    )
+    return any(path == "world/vehicle/rotors" for path, _ in shapes)
+
+
+def _vehicle_motion(rec: rr.RecordingStream, res: FlightResult, t: np.ndarray,
+                    discs: bool) -> None:
+    """Pose (≤ 200 Hz), rotor health colours where they change, thrust arrows (≤ 50 Hz)."""
     import rerun as rr
 
     tr, p = res.trace, res.params
@@ -507,22 +539,11 @@ def _log_vehicle(rec: rr.RecordingStream, res: FlightResult, t: np.ndarray) -> N
         ),
         strict=True,
     )
-    rotors = tuple(p.actuator_names) if p.kind == "rotor" else ()
-    shapes: list[tuple[str, Any]] = []
-    try:
-        shapes = _geometry_archetypes(res.model_xml, rotors) if res.model_xml else []
-    except ValueError as exc:  # a scene whose assets live only in memory: no 3-D vehicle
-        warnings.warn(
-            f"flight.rrd: no vehicle geometry, the flight's model does not compile alone ({exc})",
-            stacklevel=2,
-        )
-    for path, arch in shapes:
-        rec.log(path, arch, static=True, strict=True)
-    if not rotors:
+    if p.kind != "rotor":
         return
     # disc colour = fault truth, sent only at the samples where some rotor's state changes
     state = health_state(tr["fault_gain"], tr["fault_bias"])
-    if len(state) and any(path == "world/vehicle/rotors" for path, _ in shapes):
+    if len(state) and discs:
         change = np.flatnonzero(np.any(np.diff(state, axis=0, prepend=state[:1] - 1), axis=1))
         rec.send_columns(
             "world/vehicle/rotors",
@@ -547,13 +568,190 @@ def _log_vehicle(rec: rr.RecordingStream, res: FlightResult, t: np.ndarray) -> N
         columns=rr.Arrows3D.columns(vectors=vec.reshape(-1, 3)).partition(np.full(len(idx), p.nu)),
         strict=True,
     )
-    # the origins (the rotor hubs) do not move in the vehicle frame: static, with the style
-    rec.log(
-        "world/vehicle/thrust",
-        rr.Arrows3D.from_fields(origins=pos_b, radii=0.008, colors=_packed((250, 180, 0))),
-        static=True,
-        strict=True,
-    )
+
+
+class Recording:
+    """``flight.rrd`` written in two parts: :meth:`__init__` what the scenario and the model fix
+    (the file and its blueprint, the scenario text, each plot's legend, the vehicle's geometry),
+    which :func:`uav_mj.runner.fly_run` does on a thread while the flight runs, and
+    :meth:`finish` the flight's columns.
+
+    ``plan``: the flight's result, or before the flight :meth:`uav_mj.simulation.Simulation.
+    result_stub` (no samples, the same names, params, model and observer). ``video``: whether
+    the recording will embed a video (the blueprint's video view).
+    """
+
+    def __init__(self, plan: FlightResult, path: str | Path, *, video: bool = False):
+        t_import = time.perf_counter()
+        import rerun as rr
+        import tomli_w
+
+        from uav_mj.scenario import scenario_to_dict
+
+        t0 = time.perf_counter()
+        self.import_s = t0 - t_import
+        self.path = Path(path)
+        sc = plan.scenario
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4(), send_properties=False)
+        rec.save(self.path, default_blueprint=default_blueprint(plan, video=video))
+        self.rec: rr.RecordingStream | None = rec
+        try:
+            rec.send_recording_name(f"{sc.name} (seed {sc.sim.seed})")
+            rec.log(
+                "scenario",
+                rr.TextDocument(
+                    "```toml\n" + tomli_w.dumps(scenario_to_dict(sc)) + "```",
+                    media_type="text/markdown",
+                ),
+                static=True,
+                strict=True,
+            )
+            self.entities = scalar_entities(plan)
+            # the static SeriesLines go as raw component batches (the archetype path costs
+            # ~0.3 ms of Python per entity)
+            d_name = rr.SeriesLines.descriptor_names()
+            d_color = rr.SeriesLines.descriptor_colors()
+            for ent, ser in self.entities.items():
+                rec.log(
+                    ent,
+                    [
+                        rr.components.NameBatch([label for _, _, label, _ in ser]).described(
+                            d_name
+                        ),
+                        rr.components.ColorBatch(
+                            np.array([_packed(rgb) for *_, rgb in ser], dtype=np.uint32)
+                        ).described(d_color),
+                    ],
+                    static=True,
+                    strict=True,
+                )
+            self.discs = _vehicle_static(rec, plan)
+        except BaseException:
+            self.close()
+            raise
+        self.open_s = time.perf_counter() - t0
+
+    def close(self) -> None:
+        """Flush and close the file (what :meth:`finish` ends with; alone: an abandoned
+        recording, which the caller removes)."""
+        if self.rec is not None:
+            rec, self.rec = self.rec, None
+            # disconnect flushes the batcher and closes the file (its writer thread is
+            # joined): a flush() before it would wait for the writer once more
+            rec.disconnect()
+
+    def finish(
+        self,
+        res: FlightResult,
+        *,
+        video_path: str | Path | None = None,
+        frame_times: np.ndarray | list[float] | None = None,
+    ) -> dict[str, Any]:
+        """Send the flight's columns and close the file; returns timings for metrics.json."""
+        import rerun as rr
+
+        rec = self.rec
+        if rec is None:
+            raise RuntimeError(f"{self.path}: the recording is closed")
+        t0 = time.perf_counter()
+        sc = res.scenario
+        tr = res.trace
+        t = np.asarray(tr["t"], dtype=float)
+        has_video = video_path is not None and frame_times is not None and len(frame_times) > 0
+        entities = self.entities
+        n_sparse = 0
+        try:
+            if len(t):
+                tc = time_column(t)
+                d_scalar = rr.Scalars.descriptor_scalars()
+                for ent, ser in entities.items():
+                    k = len(ser)
+                    X = _stacked(tr, ser)
+                    keep = change_points(X)
+                    index = tc
+                    if keep is not None:
+                        # piecewise constant: the samples around each change are the series
+                        n_sparse += 1
+                        index, X = time_column(t[keep]), X[keep]
+                    offs = np.arange(0, k * len(X) + 1, k, dtype=np.int32)
+                    rec.send_columns(
+                        ent,
+                        indexes=[index],
+                        columns=[
+                            rr.ComponentColumn(
+                                d_scalar, rr.components.ScalarBatch(X.ravel()), offsets=offs
+                            )
+                        ],
+                        strict=True,
+                    )
+                _vehicle_motion(rec, res, t, self.discs)
+                for ent, key, rgb in (
+                    ("world/path", "pos_w", (30, 90, 255)),
+                    ("world/reference", "ref_pos_w", (30, 190, 70)),
+                ):
+                    idx = _decimate(len(t), PATH_POINTS)
+                    rec.log(
+                        ent,
+                        rr.LineStrips3D([tr[key][idx]], colors=_packed(rgb), radii=0.006),
+                        static=True,
+                        strict=True,
+                    )
+            if res.events:
+                te = np.array([e[0] for e in res.events], dtype=float)
+                rec.send_columns(
+                    "diagnosis",
+                    indexes=[time_column(te)],
+                    columns=rr.TextLog.columns(
+                        text=[e[1] for e in res.events], level=["WARN"] * len(te)
+                    ),
+                    strict=True,
+                )
+            if sc.faults:
+                onsets = sorted((f.t0, f"{f.actuator}: {f.type} ({f.profile.kind})")
+                                for f in sc.faults)
+                rec.send_columns(
+                    "faults/onsets",
+                    indexes=[time_column([o[0] for o in onsets])],
+                    columns=rr.TextLog.columns(
+                        text=[f"fault onset (truth) {o[1]}" for o in onsets],
+                        level=["INFO"] * len(onsets),
+                    ),
+                    strict=True,
+                )
+            if res.diverged:
+                rec.send_columns(
+                    "diagnosis",
+                    indexes=[time_column([float(t[-1]) if len(t) else 0.0])],
+                    columns=rr.TextLog.columns(
+                        text=[f"flight diverged: {res.divergence}"], level=["ERROR"]
+                    ),
+                    strict=True,
+                )
+            if has_video:
+                asset = rr.AssetVideo(path=video_path)
+                rec.log("video", asset, static=True, strict=True)
+                pts = asset.read_frame_timestamps_nanos()
+                ft = np.asarray(frame_times, dtype=float)
+                k = min(len(pts), len(ft))
+                rec.send_columns(
+                    "video",
+                    indexes=[time_column(ft[:k])],
+                    columns=rr.VideoFrameReference.columns_nanos(pts[:k]),
+                    strict=True,
+                )
+        finally:
+            self.close()
+        t1 = time.perf_counter()
+        return {
+            # the recording's own time: its two parts, not the flight between them
+            "rrd_s": self.open_s + (t1 - t0),
+            "rrd_open_s": self.open_s,
+            "rrd_import_s": self.import_s,
+            "rrd_bytes": self.path.stat().st_size if self.path.exists() else 0,
+            "rrd_entities": len(entities),
+            "rrd_series": sum(len(v) for v in entities.values()),
+            "rrd_entities_sparse": n_sparse,
+        }
 
 
 def write_rrd(
@@ -568,138 +766,7 @@ def write_rrd(
     ``video_path`` / ``frame_times``: the flight's mp4 and the simulation time of each of its
     frames (from :class:`uav_mj.render.VideoRecorder`), embedded as an ``AssetVideo``.
     """
-    t_import = time.perf_counter()
-    import rerun as rr
-
-    from uav_mj.scenario import scenario_to_dict
-
-    t0 = time.perf_counter()
-    path = Path(path)
-    sc = res.scenario
-    tr = res.trace
-    t = np.asarray(tr["t"], dtype=float)
     has_video = video_path is not None and frame_times is not None and len(frame_times) > 0
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4(), send_properties=False)
-    rec.save(path, default_blueprint=default_blueprint(res, video=has_video))
-    try:
-        rec.send_recording_name(f"{sc.name} (seed {sc.sim.seed})")
-        import tomli_w
-
-        rec.log(
-            "scenario",
-            rr.TextDocument(
-                "```toml\n" + tomli_w.dumps(scenario_to_dict(sc)) + "```",
-                media_type="text/markdown",
-            ),
-            static=True,
-            strict=True,
-        )
-        entities = scalar_entities(res)
-        n_sparse = 0
-        if len(t):
-            tc = time_column(t)
-            # the static SeriesLines go as raw component batches (the archetype path costs
-            # ~0.3 ms of Python per entity), the scalars as one list column per entity
-            d_scalar = rr.Scalars.descriptor_scalars()
-            d_name = rr.SeriesLines.descriptor_names()
-            d_color = rr.SeriesLines.descriptor_colors()
-            for ent, ser in entities.items():
-                k = len(ser)
-                X = _stacked(tr, ser)
-                rec.log(
-                    ent,
-                    [
-                        rr.components.NameBatch([label for _, _, label, _ in ser]).described(
-                            d_name
-                        ),
-                        rr.components.ColorBatch(
-                            np.array([_packed(rgb) for *_, rgb in ser], dtype=np.uint32)
-                        ).described(d_color),
-                    ],
-                    static=True,
-                    strict=True,
-                )
-                keep = change_points(X)
-                index = tc
-                if keep is not None:
-                    # piecewise constant: the samples around each change are the series
-                    n_sparse += 1
-                    index, X = time_column(t[keep]), X[keep]
-                offs = np.arange(0, k * len(X) + 1, k, dtype=np.int32)
-                rec.send_columns(
-                    ent,
-                    indexes=[index],
-                    columns=[
-                        rr.ComponentColumn(
-                            d_scalar, rr.components.ScalarBatch(X.ravel()), offsets=offs
-                        )
-                    ],
-                    strict=True,
-                )
-            _log_vehicle(rec, res, t)
-            for ent, key, rgb in (
-                ("world/path", "pos_w", (30, 90, 255)),
-                ("world/reference", "ref_pos_w", (30, 190, 70)),
-            ):
-                idx = _decimate(len(t), PATH_POINTS)
-                rec.log(
-                    ent,
-                    rr.LineStrips3D([tr[key][idx]], colors=_packed(rgb), radii=0.006),
-                    static=True,
-                    strict=True,
-                )
-        if res.events:
-            te = np.array([e[0] for e in res.events], dtype=float)
-            rec.send_columns(
-                "diagnosis",
-                indexes=[time_column(te)],
-                columns=rr.TextLog.columns(
-                    text=[e[1] for e in res.events], level=["WARN"] * len(te)
-                ),
-                strict=True,
-            )
-        if sc.faults:
-            onsets = sorted((f.t0, f"{f.actuator}: {f.type} ({f.profile.kind})") for f in sc.faults)
-            rec.send_columns(
-                "faults/onsets",
-                indexes=[time_column([o[0] for o in onsets])],
-                columns=rr.TextLog.columns(
-                    text=[f"fault onset (truth) {o[1]}" for o in onsets],
-                    level=["INFO"] * len(onsets),
-                ),
-                strict=True,
-            )
-        if res.diverged:
-            rec.send_columns(
-                "diagnosis",
-                indexes=[time_column([float(t[-1]) if len(t) else 0.0])],
-                columns=rr.TextLog.columns(
-                    text=[f"flight diverged: {res.divergence}"], level=["ERROR"]
-                ),
-                strict=True,
-            )
-        if has_video:
-            asset = rr.AssetVideo(path=video_path)
-            rec.log("video", asset, static=True, strict=True)
-            pts = asset.read_frame_timestamps_nanos()
-            ft = np.asarray(frame_times, dtype=float)
-            k = min(len(pts), len(ft))
-            rec.send_columns(
-                "video",
-                indexes=[time_column(ft[:k])],
-                columns=rr.VideoFrameReference.columns_nanos(pts[:k]),
-                strict=True,
-            )
-    finally:
-        # disconnect flushes the batcher and closes the file (its writer thread is joined):
-        # a flush() before it would wait for the writer once more
-        rec.disconnect()
-    t1 = time.perf_counter()
-    return {
-        "rrd_s": t1 - t0,
-        "rrd_import_s": t0 - t_import,
-        "rrd_bytes": path.stat().st_size if path.exists() else 0,
-        "rrd_entities": len(entities),
-        "rrd_series": sum(len(v) for v in entities.values()),
-        "rrd_entities_sparse": n_sparse,
-    }
+    return Recording(res, path, video=has_video).finish(
+        res, video_path=video_path, frame_times=frame_times
+    )

@@ -570,6 +570,12 @@ class Simulation:
         events = list(getattr(self.observer, "events", [])) if self.observer else []
         return self._result(wall, steps, diverged, reason, events)
 
+    def result_stub(self) -> FlightResult:
+        """The result of this flight before it flies: no samples, but the trace's fields and
+        names, the parameters, the model and the observer's gains, what a recording's layout
+        is made of (:class:`uav_mj.rerun_log.Recording`, opened while the flight runs)."""
+        return self._result(0.0, 0, False, None, [])
+
     def _result(
         self, wall: float, steps: int, diverged: bool, reason: str | None, events: list
     ) -> FlightResult:

@@ -187,7 +187,7 @@ def filter_step_us(pollute_bytes: int = 0, repeats: int = 7, n: int = 10000) -> 
     meas = np.zeros(lay.MEAS_N)
     meas[lay.M_QUAT], meas[lay.M_ACC + 2] = 1.0, 9.81
     u = np.asarray(p.hover_ctrl, dtype=float).copy()
-    diag, tel = np.zeros(lay.diag_n(obs.nu)), np.zeros(3 * obs.nu)
+    diag, tel = np.zeros(lay.diag_n(obs.nu)), np.zeros(len(obs.telemetry_names))
     noise = np.random.default_rng(0).normal(size=(4096, lay.MEAS_N)) * 0.01
     noise[:, lay.M_QUAT:lay.M_QUAT + 4] = 0.0
     junk = np.zeros(max(1, pollute_bytes // 8))

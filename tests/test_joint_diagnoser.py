@@ -132,9 +132,15 @@ def test_diagnosis_is_a_function_of_the_measurements_only(repo):
     assert cls[-1, 2] == GAIN_FAULT
 
 
-def test_bad_gain_is_a_config_error():
-    with pytest.raises(ConfigError, match=r"observer\.gains\.q_gain"):
-        JointGains(q_gain=-1.0)
+@pytest.mark.parametrize("key, value", [("q_gain", -1.0), ("attitude_tau", -0.01),
+                                        ("attitude_tau", float("nan")), ("window", -0.1),
+                                        ("p0_gain", 0.0), ("delta", float("nan"))])
+def test_bad_gain_is_a_config_error(key, value):
+    with pytest.raises(ConfigError, match=rf"observer\.gains\.{key}"):
+        JointGains(**{key: value})
+
+
+def test_unknown_gain_is_a_config_error():
     with pytest.raises(ConfigError, match="unknown key"):
         JointGains.from_dict({"S": 1.04})
 

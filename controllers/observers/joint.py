@@ -219,7 +219,7 @@ class JointGains:
         for key in ("q_omega", "q_gain", "q_bias", "q_acc", "q_force", "p0_force", "window",
                     "confirm_time", "bias_rel", "not_isolated_time", "t_start",
                     "min_excitation", "attitude_tau"):
-            if getattr(self, key) < 0:
+            if not getattr(self, key) >= 0:  # (NaN too)
                 raise bad(key, "must be ≥ 0", getattr(self, key))
         for key in ("p0_gain", "p0_bias", "p_gain_max", "p_bias_max", "delta",
                     "bias_threshold"):
@@ -556,15 +556,18 @@ def _filter(P, S, nu, meas):
     # and re-writing each output once per term; P⁺ = P⁻ − K (P Hᵀ)ᵀ subtracts the six-term
     # sum at once; the triangular solves multiply by the reciprocal of the pivot. Terms that
     # are structurally zero (F's d columns, H's zero blocks) are skipped.
+    # F's gain and bias columns share Ct (F[r, 3+j] = Ct[r, j] Tm[j], F[r, 3+nu+j] = Ct[r, j]):
+    # the two are summed per rotor first, which saves a third of the products
     for c in range(nx):
-        a0 = 0.0
-        a1 = 0.0
-        a2 = 0.0
-        for k in range(od):
-            v = cov[c, k]  # = cov[k, c]: P is exactly symmetric, its rows serve as columns
-            a0 += F[0, k] * v
-            a1 += F[1, k] * v
-            a2 += F[2, k] * v
+        # P is exactly symmetric: its row c serves as column c
+        a0 = F[0, 0] * cov[c, 0] + F[0, 1] * cov[c, 1] + F[0, 2] * cov[c, 2]
+        a1 = F[1, 0] * cov[c, 0] + F[1, 1] * cov[c, 1] + F[1, 2] * cov[c, 2]
+        a2 = F[2, 0] * cov[c, 0] + F[2, 1] * cov[c, 1] + F[2, 2] * cov[c, 2]
+        for j in range(nu):
+            v = Tm[j] * cov[c, 3 + j] + cov[c, 3 + nu + j]
+            a0 += Ct[0, j] * v
+            a1 += Ct[1, j] * v
+            a2 += Ct[2, j] * v
         T1[0, c] = a0
         T1[1, c] = a1
         T1[2, c] = a2
@@ -587,8 +590,9 @@ def _filter(P, S, nu, meas):
         k = 3 + nu + j
         if cov[k, k] > P[P_PFMAX]:
             _scale_row_col(cov, nx, k, math.sqrt(P[P_PFMAX] / cov[k, k]))
-    # --- measurement: H = [[I₃, 0], [0, Ha]]; only the accelerometer block Ha = H[3:, 3:] is
-    # stored (the gyro rows select ω, so their products are copies)
+    # --- measurement: H = [[I₃, 0], [0, Ha]]; of the accelerometer block Ha = H[3:, 3:] only its d
+    # columns are stored (its gain and bias columns are Bf Tn and Bf, read through Bf; the gyro
+    # rows select ω, so their products are copies)
     # body-to-world rotation of the diagnoser's attitude: the force's body components are Rᵀ d
     qw = S[S_QF]
     qx = S[S_QF + 1]
@@ -614,18 +618,22 @@ def _filter(P, S, nu, meas):
             H[3 + r, od + c] = Rm[c][r] * im
         for j in range(nu):
             a += Bf[r, j] * (xp[3 + j] * Tn[j] + xp[3 + nu + j])
-            H[3 + r, 3 + j] = Bf[r, j] * Tn[j]
-            H[3 + r, 3 + nu + j] = Bf[r, j]
         nv[3 + r] = meas[lay.M_ACC + r] - a
     # PHt = (P Hᵀ)ᵀ: the gyro rows are rows 0..2 of P, the accelerometer rows Ha P[3:, :]
     for c in range(3):
         for r in range(nx):
             PHt[c, r] = cov[c, r]
+    # (Ha's gain and bias columns share Bf, as F's share Ct)
     for r in range(nx):
         a3 = 0.0
         a4 = 0.0
         a5 = 0.0
-        for k in range(3, nx):
+        for j in range(nu):
+            v = Tn[j] * cov[r, 3 + j] + cov[r, 3 + nu + j]
+            a3 += Bf[0, j] * v
+            a4 += Bf[1, j] * v
+            a5 += Bf[2, j] * v
+        for k in range(od, nx):
             v = cov[r, k]
             a3 += H[3, k] * v
             a4 += H[4, k] * v
@@ -640,7 +648,9 @@ def _filter(P, S, nu, meas):
                 s = PHt[c, r]
             else:
                 s = 0.0
-                for k in range(3, nx):
+                for j in range(nu):
+                    s += Bf[r - 3, j] * (Tn[j] * PHt[c, 3 + j] + PHt[c, 3 + nu + j])
+                for k in range(od, nx):
                     s += H[r, k] * PHt[c, k]
             Sm[r, c] = s
         Sm[r, r] += P[P_R + r]
@@ -656,7 +666,9 @@ def _filter(P, S, nu, meas):
             for k in range(c):
                 s -= Sm[r, k] * Sm[c, k]
             Sm[r, c] = s / d
-    # S⁻¹ν by two triangular solves; NIS = νᵀ S⁻¹ ν
+    # With S = L Lᵀ and W = L⁻¹ (P Hᵀ)ᵀ, y = L⁻¹ ν: K ν = Wᵀ y, K S Kᵀ = Wᵀ W and NIS = yᵀ y,
+    # so one forward solve serves the gain, the update and the test (no backward solve, and
+    # no K formed)
     y = nv[6:12]
     for r in range(6):
         s = nv[r]
@@ -666,46 +678,33 @@ def _filter(P, S, nu, meas):
     nis = 0.0
     for r in range(6):
         nis += y[r] * y[r]
-    for r in range(5, -1, -1):
-        s = y[r]
-        for k in range(r + 1, 6):
-            s -= Sm[k, r] * y[k]
-        y[r] = s / Sm[r, r]
     S[S_NIS] = nis
-    # Kᵀ = S⁻¹ (P Hᵀ)ᵀ: the two triangular solves for every state at once (Kt[c] = column c of K)
+    W = Kt  # the gain's scratch holds W
     for c in range(6):
         for r in range(nx):
-            Kt[c, r] = PHt[c, r]
+            W[c, r] = PHt[c, r]
         for k in range(c):
             lck = Sm[c, k]
             for r in range(nx):
-                Kt[c, r] -= lck * Kt[k, r]
+                W[c, r] -= lck * W[k, r]
         d = 1.0 / Sm[c, c]
         for r in range(nx):
-            Kt[c, r] *= d
-    for c in range(5, -1, -1):
-        for k in range(c + 1, 6):
-            lkc = Sm[k, c]
-            for r in range(nx):
-                Kt[c, r] -= lkc * Kt[k, r]
-        d = 1.0 / Sm[c, c]
-        for r in range(nx):
-            Kt[c, r] *= d
+            W[c, r] *= d
     # state update
     for r in range(nx):
         x[r] = xp[r]
     for c in range(6):
-        v = nv[c]
+        v = y[c]
         for r in range(nx):
-            x[r] += Kt[c, r] * v
+            x[r] += W[c, r] * v
     S[W_FZB] = Rm[0][2] * x[od] + Rm[1][2] * x[od + 1] + Rm[2][2] * x[od + 2]
-    # P⁺ = P⁻ − K (P⁻Hᵀ)ᵀ = P⁻ − K S Kᵀ, upper triangle mirrored (symmetric by construction;
+    # P⁺ = P⁻ − K S Kᵀ = P⁻ − Wᵀ W, upper triangle mirrored (symmetric by construction;
     # the Joseph form cost 4× more on the hex, and the added Q keeps P⁻ well inside PSD)
     for r in range(nx):
-        k0, k1, k2, k3, k4, k5 = Kt[0, r], Kt[1, r], Kt[2, r], Kt[3, r], Kt[4, r], Kt[5, r]
+        k0, k1, k2, k3, k4, k5 = W[0, r], W[1, r], W[2, r], W[3, r], W[4, r], W[5, r]
         for c in range(r, nx):
-            cov[r, c] -= (k0 * PHt[0, c] + k1 * PHt[1, c] + k2 * PHt[2, c]
-                          + k3 * PHt[3, c] + k4 * PHt[4, c] + k5 * PHt[5, c])
+            cov[r, c] -= (k0 * W[0, c] + k1 * W[1, c] + k2 * W[2, c]
+                          + k3 * W[3, c] + k4 * W[4, c] + k5 * W[5, c])
         for c in range(r + 1, nx):
             cov[c, r] = cov[r, c]
 

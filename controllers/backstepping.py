@@ -250,12 +250,12 @@ class BacksteppingSMCGains:
     def __post_init__(self) -> None:
         for key in ("kp_pos", "kd_pos", "ki_pos", "C", "A", "H", "alpha"):
             v = getattr(self, key)
-            if len(v) != 3 or min(v) < 0:
+            if len(v) != 3 or not all(x >= 0 for x in v):  # (NaN too)
                 raise ConfigError(f"needs 3 non-negative values, got {v!r}",
                                   key=f"controller.gains.{key}")
         for key in ("i_limit", "boundary", "deriv_tau", "eq24_hold", "eq24_trim_margin",
                     "yaw_drop_fraction", "yaw_rate_damping"):
-            if getattr(self, key) < 0:
+            if not getattr(self, key) >= 0:
                 raise ConfigError(f"must be ≥ 0, got {getattr(self, key)!r}",
                                   key=f"controller.gains.{key}")
         if not 0 < self.max_tilt < math.pi / 2:

@@ -454,3 +454,27 @@ def test_seed_zero_is_valid_and_the_message_says_so(capsys):
         with pytest.raises(SystemExit):
             p.parse_args(["fly", HOVER, flag, "nan"])
         _one_error(capsys.readouterr().err.splitlines(), rf"{flag} must be > 0, got 'nan'")
+
+
+NAN = float("nan")
+
+
+@pytest.mark.parametrize("cls, key, value", [
+    ("controllers.backstepping:BacksteppingSMCGains", "kp_pos", (2.0, NAN, 4.0)),
+    ("controllers.backstepping:BacksteppingSMCGains", "deriv_tau", NAN),
+    ("controllers.backstepping:BacksteppingSMCGains", "deriv_tau", -0.1),
+    ("controllers.observers.ekf_bank:EKFBankGains", "q_omega", (NAN, 1e-4, 1e-4)),
+    ("controllers.observers.ekf_bank:EKFBankGains", "window", NAN),
+    ("controllers.observers.ekf_bank:EKFBankGains", "r_acc", (0.1, NAN, 0.1)),
+    ("controllers.observers.ekf_bank:EKFBankGains", "delta", NAN),
+    ("controllers.observers.joint:JointGains", "r_omega", (1e-4, NAN, 1e-4)),
+])
+def test_gains_built_in_python_refuse_nan_and_negatives(cls, key, value):
+    """Scenario files cannot carry a NaN (the config reader refuses it); gains built directly in
+    Python pass only their own checks, where ``v < 0`` would let a NaN through."""
+    import importlib
+
+    mod, name = cls.split(":")
+    gains = getattr(importlib.import_module(mod), name)
+    with pytest.raises(ConfigError, match=key.split("_")[0]):
+        gains(**{key: value})

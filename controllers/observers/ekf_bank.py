@@ -404,14 +404,14 @@ class EKFBankGains:
             v = getattr(self, key)
             if v is None and key in ("r_omega", "r_acc"):
                 continue
-            if len(v) != 3 or min(v) < 0:
+            if len(v) != 3 or not all(x >= 0 for x in v):  # (NaN too)
                 raise bad(key, "needs 3 non-negative variances", v)
         r_om, r_ac = self.measurement_variances()
-        if min(r_om) <= 0 or min(r_ac) <= 0:
+        if not all(x > 0 for x in (*r_om, *r_ac)):
             raise bad("r_omega/r_acc", "measurement variances must be > 0", (r_om, r_ac))
         for key in ("q_gain", "q_thrust_rel", "p0_omega", "p0_acc", "p0_gain", "window",
                     "confirm_time", "loglik_tau", "t_start", "min_excitation"):
-            if getattr(self, key) < 0:
+            if not getattr(self, key) >= 0:
                 raise bad(key, "must be ≥ 0", getattr(self, key))
         if not 0 < self.beta_gain < self.beta_fail <= 1.0:
             raise bad("beta_gain/beta_fail", "need 0 < beta_gain < beta_fail ≤ 1",
@@ -419,7 +419,7 @@ class EKFBankGains:
         if not 0 <= self.hysteresis < min(self.beta_gain, self.beta_fail - self.beta_gain) / 2:
             raise bad("hysteresis", "must be ≥ 0 and below half the gap between thresholds",
                       self.hysteresis)
-        if self.delta <= 0 or self.p_gain_max <= 0 or self.p0_gain <= 0:
+        if not (self.delta > 0 and self.p_gain_max > 0 and self.p0_gain > 0):
             raise bad("delta/p_gain_max/p0_gain", "must be > 0",
                       (self.delta, self.p_gain_max, self.p0_gain))
         lo, hi = self.gain_bounds

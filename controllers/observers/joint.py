@@ -227,7 +227,7 @@ class JointGains:
                 raise bad(key, "must be > 0", getattr(self, key))
         for key in ("r_omega", "r_acc"):
             v = getattr(self, key)
-            if v is not None and (len(v) != 3 or min(v) <= 0):
+            if v is not None and (len(v) != 3 or not all(x > 0 for x in v)):
                 raise bad(key, "needs 3 positive variances", v)
         if not 0 < self.beta_gain < self.beta_fail <= 1.0:
             raise bad("beta_gain/beta_fail", "need 0 < beta_gain < beta_fail ≤ 1",

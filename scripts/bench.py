@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import os
 import platform
 import sys
@@ -71,17 +72,20 @@ def with_backend(sc, backend: str):
 
 
 def bench_scenario(sc, repeats: int = 3) -> dict:
-    """µs per physics step of a full flight (best of ``repeats``), and the bare-MuJoCo ratio.
+    """µs per physics step of a full flight (best of ``repeats`` after the first), and the
+    bare-MuJoCo ratio.
 
     ``cold_s`` is the first flight's whole cost from scratch in this process: building the
-    scene and, on the compiled path, loading the cached kernels and compiling the callback.
+    scene and, on the compiled path, loading the cached kernels and compiling the callback (on a
+    fresh install, compiling the kernels too: seconds). That flight is never one of the timed
+    ones, so a cold cache does not show as a slow step.
     """
     t0 = time.perf_counter()
     sim = Simulation(sc)
     res = sim.run()
     cold = time.perf_counter() - t0
-    best = res.wall_s / res.physics_steps * 1e6
-    for _ in range(repeats - 1):
+    best = math.inf
+    for _ in range(max(1, repeats)):
         res = sim.run()
         best = min(best, res.wall_s / res.physics_steps * 1e6)
     bare = bare_mujoco_us(sim.model)

@@ -38,6 +38,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import numpy as np
 import pyarrow.parquet as pq
 
+from uav_mj.campaign.report import diagnosis_summary, diagnosis_table
+
 REPO = Path(__file__).resolve().parent.parent
 JOINT = ('observer.name="joint_ekf"', "observer.enabled=true", "observer.rate_hz=1000.0",
          "observer.gains={}")
@@ -45,64 +47,6 @@ JOINT = ('observer.name="joint_ekf"', "observer.enabled=true", "observer.rate_hz
 
 def rows(folder: Path) -> list[dict[str, Any]]:
     return pq.read_table(folder / "results.parquet").to_pylist()
-
-
-def _num(xs: list[Any]) -> np.ndarray:
-    return np.array([float(x) if x is not None else math.nan for x in xs], dtype=float)
-
-
-def _med_max(xs: list[Any], nd: int = 3) -> str:
-    a = _num(xs)
-    if not len(a):
-        return "—"
-    if np.isnan(a).any():
-        return f"{np.nanmedian(a):.{nd}f} / missed" if np.isfinite(a).any() else "missed"
-    return f"{np.median(a):.{nd}f} / {a.max():.{nd}f}"
-
-
-def summary(rs: list[dict[str, Any]], key: str) -> list[dict[str, Any]]:
-    """One line per value of ``key`` (a severity or a fault case)."""
-    groups: dict[Any, list[dict[str, Any]]] = {}
-    for r in rs:
-        if r.get("status") in ("ok", "crashed"):
-            groups.setdefault(r[key] if isinstance(key, str) else key(r), []).append(r)
-    out = []
-    for k in sorted(groups, key=lambda x: (str(type(x)), x)):
-        g = groups[k]
-        n = len(g)
-        hours = sum(float(r["duration_s"]) for r in g) / 3600.0
-        fa = sum(int(r.get("false_alarm_count") or 0) for r in g)
-        out.append({
-            "key": k, "n": n,
-            "all_isolated": sum(bool(r.get("faults_all_isolated")) for r in g),
-            "detection": _med_max([r.get("detection_time_max_s") for r in g]),
-            "beta": _med_max([r.get("beta_error_max") for r in g]),
-            "missed": sum(int(r.get("missed_detection_count") or 0) for r in g),
-            "not_isolated": sum(int(r.get("not_isolated_count") or 0) for r in g),
-            "false_alarms": fa,
-            "fa_per_hour": fa / hours if hours > 0 else math.nan,
-            "final_err": _med_max([r.get("final_pos_err_m") for r in g]),
-            "crashed": sum(r.get("status") == "crashed" for r in g),
-            "flagged_1s": sum(_num([r.get("detection_time_s")])[0] <= 1.0 for r in g),
-        })
-    return out
-
-
-def table(lines: list[dict[str, Any]], label: str, bias: bool = False) -> list[str]:
-    head = [label, "flights", "all faults isolated", "latest detection, s (median / max)",
-            "max |β̂ − β| (median / max)", "missed", "not isolated", "false alarms",
-            "false alarms / flight-hour", "final pos. error, m (median / max)", "crashed"]
-    if bias:
-        head.insert(3, "flagged ≤ 1 s")
-    md = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for d in lines:
-        cells = [str(d["key"]), str(d["n"]), f"{d['all_isolated']}/{d['n']}", d["detection"],
-                 d["beta"], str(d["missed"]), str(d["not_isolated"]), str(d["false_alarms"]),
-                 f"{d['fa_per_hour']:.1f}", d["final_err"], str(d["crashed"])]
-        if bias:
-            cells.insert(3, f"{d['flagged_1s']}/{d['n']}")
-        md.append("| " + " | ".join(cells) + " |")
-    return md
 
 
 def healthy_flights() -> list[str]:
@@ -247,11 +191,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         winds = sorted({r["wind_speed_mps"] for r in rs})
         md += [f"### Hex, two rotors lose the same share ({len(rs)} flights, mean wind "
                f"{', '.join(f'{w:g}' for w in winds)} m/s)", ""]
-        md += table(summary(rs, "faults.0.profile.value"), "severity (0: healthy)")
-        gap = summary([r for r in rs if (r["faults.0.profile.value"] or 0) >= 0.2],
-                      lambda r: round(1000 * (r["faults.1.profile.t0"] - 3.0)))
+        md += diagnosis_table(diagnosis_summary(rs, "faults.0.profile.value"),
+                              "severity (0: healthy)")
+        gap = diagnosis_summary([r for r in rs if (r["faults.0.profile.value"] or 0) >= 0.2],
+                                lambda r: round(1000 * (r["faults.1.profile.t0"] - 3.0)))
         md += ["", "Severity ≥ 0.2, per onset gap:", "",
-               *table(gap, "second loss after the first, ms")]
+               *diagnosis_table(gap, "second loss after the first, ms")]
         md += [""]
     if a.quad:
         rs = rows(a.quad)
@@ -263,7 +208,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return f"bias {v0:+.1f} N"
             return f"loss {v0:.1f} + {v1:.1f}" if v1 else f"loss {v0:.1f}"
 
-        md += [*table(summary(rs, case), "case", bias=True), ""]
+        md += [*diagnosis_table(diagnosis_summary(rs, case), "case", within_1s=True), ""]
     if a.healthy:
         md += [*healthy_flights(), ""]
     if a.speed:

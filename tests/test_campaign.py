@@ -609,3 +609,46 @@ def test_ray_gives_the_same_table_as_the_pool(six, tmp_path):
     r = run_campaign(path, out, jobs=2, executor="ray", quiet=True, report=False)
     assert (r.ok, r.errors) == (6, 0)
     assert comparable(table(out)) == comparable(table(pool_out))
+
+
+def test_report_diagnosis_per_severity(tmp_path):
+    """The per-severity diagnosis table counts what the rows say: isolation, missed, not
+    isolated, wrong isolations, false alarms per flight-hour (healthy flights' rate), latest
+    detection median / max (a missed fault shown as such, a healthy flight as no fault)."""
+
+    def row(i, sev, *, det, iso=True, missed=0, not_iso=0, wrong=0, fa=0, status="ok"):
+        return {
+            "flight_id": f"{i:04d}-x", "index": i, "status": status,
+            "crashed": status == "crashed", "success": status == "ok", "variant": "joint",
+            "controller": "pid", "observer": "joint_ekf", "fault_actuator": "rotor1",
+            "fault_type": "loss", "fault_profile": "step", "severity": sev,
+            "duration_s": 1800.0, "rmse_after_m": 0.01, "rmse_pos_m": 0.01,
+            "max_tilt_deg": 1.0, "final_pos_err_m": 0.01 * (i + 1),
+            "detection_time_s": det, "detection_time_max_s": det,
+            "isolation_correct": iso, "faults_all_isolated": iso and det is not None,
+            "beta_error": 0.01, "beta_error_max": 0.01 if det is not None else None,
+            "missed_detection_count": missed, "not_isolated_count": not_iso,
+            "wrong_isolation_count": wrong, "false_alarm_count": fa,
+        }
+
+    rows = [
+        row(0, 0.0, det=None, iso=False, fa=1),  # healthy, one false alarm in 0.5 h
+        row(1, 0.0, det=None, iso=False),
+        row(2, 0.2, det=0.05),
+        row(3, 0.2, det=0.15, iso=False, wrong=1),
+        row(4, 0.2, det=2.0),
+        row(5, 0.1, det=None, iso=False, missed=2),
+    ]
+    (tmp_path / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    md = write_report(tmp_path).read_text()
+    sec = md.split("## Diagnosis per severity", 1)[1].split("\n## ", 1)[0]
+    lines = {ln.split(" | ")[0].strip("| "): ln.split(" | ") for ln in sec.splitlines()
+             if ln.startswith("| loss")}
+    # columns: case, flights, all isolated, flagged ≤ 1 s, detection, β̂, missed, not isolated,
+    # wrong, false alarms, per flight-hour, final error, crashed
+    h = lines["loss 0.00"]
+    assert h[1:4] == ["2", "0/2", "0/2"] and h[4] == "—" and h[9:11] == ["1", "1.0"]
+    s2 = lines["loss 0.20"]
+    assert s2[1:4] == ["3", "2/3", "2/3"] and s2[4] == "0.150 / 2.000" and s2[8] == "1"
+    s1 = lines["loss 0.10"]
+    assert s1[4] == "missed" and s1[6] == "2"

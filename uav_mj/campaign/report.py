@@ -11,6 +11,11 @@
 * detection-time distributions per fault kind (``detection_time.png``);
 * the isolation confusion matrix, true faulty actuator against the one the bank blamed
   (``isolation_confusion.png``);
+* the diagnosis per fault type and severity, per variant (flights with an observer): flights
+  whose every fault was isolated, the latest detection time, the largest β̂ error, missed
+  detections, "not isolated" alarms, wrong isolations, false alarms (also per flight-hour: the
+  severity-0 or fault-free rows are the healthy flights' rate), detected within 1 s, the final
+  position error and crashes (:func:`diagnosis_summary`, :func:`diagnosis_table`);
 * the crashed and failed flights, with the command that replays each.
 
 A figure whose data is missing (no observer bank → no detection times) is skipped with a note.
@@ -75,6 +80,81 @@ def wilson(k: int, n: int) -> tuple[float, float]:
     half = _Z95 * math.sqrt(p * (1 - p) / n + _Z95**2 / (4 * n * n)) / den
     # exact ends: at k = 0 (k = n) the interval starts at 0 (ends at 1), not a rounding away
     return (0.0 if k == 0 else max(0.0, mid - half)), (1.0 if k == n else min(1.0, mid + half))
+
+
+def _healthy(r: dict[str, Any]) -> bool:
+    """A flight whose swept fault is a loss or bias of severity 0: the sweep's healthy
+    baseline, with nothing to isolate."""
+    return r.get("fault_type") in ("loss", "bias") and r.get("severity") == 0
+
+
+def _med_max(xs: list[Any], nd: int = 3) -> str:
+    """``median / max`` of ``xs``; with missing values (None, NaN: a fault never detected),
+    ``median of the rest / missed``."""
+    vals = [float(x) if x is not None else math.nan for x in xs]
+    if not vals:
+        return "—"
+    finite = [v for v in vals if not math.isnan(v)]
+    if len(finite) < len(vals):
+        return f"{_median(finite):.{nd}f} / missed" if finite else "missed"
+    return f"{_median(finite):.{nd}f} / {max(finite):.{nd}f}"
+
+
+def diagnosis_line(key: Any, group: list[dict[str, Any]]) -> dict[str, Any]:
+    """The diagnosis figures of a group of flown flights (one severity, one fault case)."""
+    hours = sum(float(r.get("duration_s") or 0.0) for r in group) / 3600.0
+    fa = sum(int(r.get("false_alarm_count") or 0) for r in group)
+    # the flights with a fault that moved the truth (detected, or missed): a healthy flight
+    # has no detection time to miss
+    faulty = [r for r in group if _ok(r.get("detection_time_max_s"))
+              or int(r.get("missed_detection_count") or 0) > 0]
+    return {
+        "key": key,
+        "n": len(group),
+        "all_isolated": sum(bool(r.get("faults_all_isolated")) for r in group),
+        "detection": _med_max([r.get("detection_time_max_s") for r in faulty]),
+        "beta": _med_max([r.get("beta_error_max") for r in faulty]),
+        "missed": sum(int(r.get("missed_detection_count") or 0) for r in group),
+        "not_isolated": sum(int(r.get("not_isolated_count") or 0) for r in group),
+        "wrong": sum(int(r.get("wrong_isolation_count") or 0) for r in group),
+        "false_alarms": fa,
+        "fa_per_hour": fa / hours if hours > 0 else math.nan,
+        "final_err": _med_max([r.get("final_pos_err_m") for r in group]),
+        "crashed": sum(r.get("status") == "crashed" for r in group),
+        "within_1s": sum(_ok(r.get("detection_time_s")) and r["detection_time_s"] <= 1.0
+                         for r in group),
+    }
+
+
+def diagnosis_summary(rows: list[dict[str, Any]], key: Any) -> list[dict[str, Any]]:
+    """One :func:`diagnosis_line` per value of ``key`` (a column name, or a function of the
+    row) over the flown flights of ``rows``, in the keys' order."""
+    groups: dict[Any, list[dict[str, Any]]] = {}
+    for r in rows:
+        if r.get("status") in ("ok", "crashed"):
+            groups.setdefault(r[key] if isinstance(key, str) else key(r), []).append(r)
+    return [diagnosis_line(k, groups[k]) for k in sorted(groups, key=lambda x: (str(type(x)), x))]
+
+
+def diagnosis_table(lines: list[dict[str, Any]], label: str, within_1s: bool = False) -> list[str]:
+    """Markdown table of :func:`diagnosis_summary` lines, ``label`` naming the key column;
+    ``within_1s`` adds the count of flights whose fault was flagged within 1 s."""
+    head = [label, "flights", "all faults isolated", "latest detection, s (median / max)",
+            "max |β̂ − β| (median / max)", "missed", "not isolated", "wrong isolation",
+            "false alarms", "false alarms / flight-hour", "final pos. error, m (median / max)",
+            "crashed"]
+    if within_1s:
+        head.insert(3, "flagged ≤ 1 s")
+    md = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for d in lines:
+        fph = f"{d['fa_per_hour']:.1f}" if not math.isnan(d["fa_per_hour"]) else "—"
+        cells = [str(d["key"]), str(d["n"]), f"{d['all_isolated']}/{d['n']}", d["detection"],
+                 d["beta"], str(d["missed"]), str(d["not_isolated"]), str(d["wrong"]),
+                 str(d["false_alarms"]), fph, d["final_err"], str(d["crashed"])]
+        if within_1s:
+            cells.insert(3, f"{d['within_1s']}/{d['n']}")
+        md.append("| " + " | ".join(cells) + " |")
+    return md
 
 
 def _sev_key(v: Any) -> float:
@@ -155,8 +235,9 @@ class _Report:
             rec = [
                 r.get("recovery_time_s") for r in ok if r.get("fault_type") not in (None, "none")
             ]
-            iso = [
-                r.get("isolation_correct") for r in flown if r.get("isolation_correct") is not None
+            iso = [  # over the flights with a fault (not the severity-0 baseline)
+                r.get("isolation_correct") for r in flown
+                if r.get("isolation_correct") is not None and not _healthy(r)
             ]
             rows.append(
                 {
@@ -442,6 +523,13 @@ class _Report:
             for r in self.flown
             if r.get("fault_actuator") and r.get("isolated_actuator") is not None
         ]
+        # a loss or bias of severity 0 is a healthy flight (the sweeps' baseline): nothing to
+        # isolate; its alarms are the false alarms of "Diagnosis per severity"
+        healthy = [r for r in rs if _healthy(r)]
+        rs = [r for r in rs if not _healthy(r)]
+        if healthy:
+            self.md += [f"_{len(healthy)} flights whose fault has severity 0 (healthy) are left "
+                        "out here._", ""]
         if not rs:
             self.md += [
                 "_Skipped: no isolation results in the table (the flights had no observer bank)._",
@@ -497,6 +585,40 @@ class _Report:
         self.md.append("")
 
     # -----------------------------------------------------------------------------------------
+    def diagnosis(self) -> None:
+        """Per variant, fault type and severity: :func:`diagnosis_table` (observer flights)."""
+        rs = [r for r in self.flown if r.get("observer")]
+        if not rs:
+            return  # the ranking already says there was no observer
+        self.md += [
+            "## Diagnosis per severity",
+            "",
+            "Flights with an observer, per variant, fault type and severity (severity 0 or no "
+            "fault: the healthy flights, whose false alarms per flight-hour is the false-alarm "
+            "rate). A flight's faults are all isolated when each faulty rotor is diagnosed with "
+            "its own fault; detection is that of the flight's last-detected fault; *missed*: a "
+            "fault with no alarm at all; *not isolated*: an alarm that names no cause; *wrong "
+            "isolation*: a fault put on another rotor; *false alarms*: alarms on rotors without "
+            "a fault. Flagged ≤ 1 s: the campaign's fault (its `fault_index`) detected within 1 s.",
+            "",
+        ]
+        order = {k: i for i, k in enumerate(FAULT_KINDS)}
+
+        def case(r: dict[str, Any]) -> tuple[int, float, str]:
+            ft = r.get("fault_type") or "none"
+            sev = r.get("severity")
+            sev = float(sev) if _ok(sev) else 0.0
+            return (order.get(ft, len(order)), sev, ft)
+
+        for lab, vr in self.by_variant(rs).items():
+            lines = diagnosis_summary(vr, case)
+            for d in lines:
+                _, sev, ft = d["key"]
+                d["key"] = ("none" if ft == "none" else f"{ft} {sev:+.2f}" if ft == "bias"
+                            else f"{ft} {_fmt(sev, 2)}")
+            self.md += [f"**`{lab}`**", "", *diagnosis_table(lines, "fault, severity",
+                                                             within_1s=True), ""]
+
     def failures(self) -> None:
         crashed = [r for r in self.rows if r.get("status") == "crashed"]
         errors = [r for r in self.rows if r.get("status") == "error"]
@@ -562,6 +684,7 @@ class _Report:
             self.rmse_boxes()
             self.detection()
             self.isolation()
+            self.diagnosis()
             self.failures()
         path = self.out / "report.md"
         _atomic_write(path, "\n".join(self.md).rstrip() + "\n")  # whole or the previous one

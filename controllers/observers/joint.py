@@ -312,8 +312,8 @@ W_T1 = W_F + NX_MAX * NX_MAX  # (NX_MAX, NX_MAX)
 W_H = W_T1 + NX_MAX * NX_MAX  # (6, NX_MAX), rows 3..5 used (accelerometer)
 W_PH = W_H + 6 * NX_MAX  # (P Hᵀ)ᵀ (6, NX_MAX)
 W_SM = W_PH + 6 * NX_MAX  # S (6, 6) then its Cholesky factor
-W_K = W_SM + 36  # gain, transposed (6, NX_MAX)
-W_NU = W_K + 6 * NX_MAX  # innovation (6) and S⁻¹ν (6)
+W_K = W_SM + 36  # W = L⁻¹ (P Hᵀ)ᵀ (6, NX_MAX), S = L Lᵀ
+W_NU = W_K + 6 * NX_MAX  # innovation ν (6) and L⁻¹ν (6)
 W_XP = W_NU + 12  # predicted state (NX_MAX)
 W_TMP = W_XP + NX_MAX  # spare (6): keeps the layout of S
 W_FZB = W_TMP + 6  # body-z component of the external force estimate, N
@@ -496,7 +496,7 @@ def _filter(P, S, nu, meas):
     H = S[W_H:W_H + 6 * NX_MAX].reshape((6, NX_MAX))
     PHt = S[W_PH:W_PH + 6 * NX_MAX].reshape((6, NX_MAX))
     Sm = S[W_SM:W_SM + 36].reshape((6, 6))
-    Kt = S[W_K:W_K + 6 * NX_MAX].reshape((6, NX_MAX))
+    W = S[W_K:W_K + 6 * NX_MAX].reshape((6, NX_MAX))
     nv = S[W_NU:W_NU + 12]
     xp = S[W_XP:W_XP + NX_MAX]
     Tm = S[W_TM:W_TM + nu]
@@ -553,9 +553,9 @@ def _filter(P, S, nu, meas):
     # exactly symmetric (every write is mirrored), so its rows serve as columns and every
     # product reads contiguous rows; the products of F P and P Hᵀ keep three independent sums
     # in registers (the three rows of F, of H's accelerometer block) instead of re-reading
-    # and re-writing each output once per term; P⁺ = P⁻ − K (P Hᵀ)ᵀ subtracts the six-term
-    # sum at once; the triangular solves multiply by the reciprocal of the pivot. Terms that
-    # are structurally zero (F's d columns, H's zero blocks) are skipped.
+    # and re-writing each output once per term; P⁺ = P⁻ − Wᵀ W subtracts the six-term sum at
+    # once; the forward solve multiplies by the reciprocal of the pivot. Terms that are
+    # structurally zero (F's d columns, H's zero blocks) are skipped.
     # F's gain and bias columns share Ct (F[r, 3+j] = Ct[r, j] Tm[j], F[r, 3+nu+j] = Ct[r, j]):
     # the two are summed per rotor first, which saves a third of the products
     for c in range(nx):
@@ -679,7 +679,6 @@ def _filter(P, S, nu, meas):
     for r in range(6):
         nis += y[r] * y[r]
     S[S_NIS] = nis
-    W = Kt  # the gain's scratch holds W
     for c in range(6):
         for r in range(nx):
             W[c, r] = PHt[c, r]
